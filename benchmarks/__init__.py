@@ -1,0 +1,1 @@
+"""Benchmark scripts: each prints the figures quoted in the README (see Makefile)."""

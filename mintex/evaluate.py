@@ -1,0 +1,223 @@
+"""The one evaluator: scores every solver's trajectory with the same code.
+
+For a :class:`~mintex.trajectory.Trajectory` it computes
+
+- ``cost``: J = int_0^tf (lam + c(x(t), t)) dt on the solver's own trajectory
+  (cubic-spline interpolant of its samples, 5-point Gauss-Legendre per sample interval);
+- ``cost_paper``: the paper's right Riemann sum on the solver's own points,
+  sum_{i>=2} (t_i - t_{i-1}) (lam + c(x_i, t_i));
+- replay: psi(t) (unwrapped, cubic spline) integrated through the true kinematics
+  from the start with DOP853 (rtol = atol = 1e-10): ``terminal_miss`` =
+  ||x_replay(tf) - goal|| and ``replay_cost`` = J along the replayed path;
+- ``residuals``: the unweighted L1-L9 of :mod:`mintex.residuals` on 512 uniform tau
+  points.  Co-states missing from the trajectory are recovered: static fields from
+  H = 0 and dH/dpsi = 0, p = -(lam + c)/v (cos psi, sin psi); time-varying fields
+  by integrating dp/dt = -grad c backward from the same transversality value at tf.
+
+``feasible`` is ``terminal_miss <= miss_tol``; :func:`relative_gaps` turns the
+costs of several solvers on one problem into delta = (J - J_best) / J_best.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.interpolate import CubicSpline, make_interp_spline
+
+from mintex import threat
+from mintex.problem import Problem
+from mintex.residuals import LOSS_NAMES, residual_terms
+from mintex.trajectory import SolverOutput, Trajectory
+
+N_RESIDUAL_POINTS = 512  # the paper's collocation count
+MISS_TOL = 0.05  # metres: a replayed path ending farther than this from the goal is infeasible
+_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(5)
+
+
+@dataclass
+class Evaluation:
+    """Scores of one trajectory (NaN where a number could not be computed)."""
+
+    cost: float = float("nan")
+    cost_paper: float = float("nan")
+    replay_cost: float = float("nan")
+    terminal_miss: float = float("nan")
+    tf: float = float("nan")
+    feasible: bool = False
+    residuals: dict = field(default_factory=lambda: {k: float("nan") for k in LOSS_NAMES})
+    costate_source: str = ""  # "solver" or "recovered"
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _spline(t, y):
+    if t.size >= 4:
+        return CubicSpline(t, y, axis=0)
+    return make_interp_spline(t, y, k=min(3, t.size - 1), axis=0)
+
+
+def running_cost(problem: Problem, x1, x2, t):
+    return problem.lam + threat.value(problem.field, x1, x2, t)
+
+
+def trajectory_cost(problem: Problem, traj: Trajectory) -> float:
+    """J on the cubic-spline interpolant of the trajectory, Gauss-Legendre per interval."""
+    xs = _spline(traj.t, traj.x)
+    a, b = traj.t[:-1, None], traj.t[1:, None]
+    tq = (0.5 * (b - a) * _GL_NODES[None, :] + 0.5 * (a + b)).ravel()
+    wq = (0.5 * (b - a) * _GL_WEIGHTS[None, :]).ravel()
+    xq = xs(tq)
+    return float(np.sum(wq * running_cost(problem, xq[:, 0], xq[:, 1], tq)))
+
+
+def paper_cost(problem: Problem, traj: Trajectory) -> float:
+    """The paper's right Riemann sum on the solver's own points."""
+    c = running_cost(problem, traj.x[1:, 0], traj.x[1:, 1], traj.t[1:])
+    return float(np.sum(np.diff(traj.t) * c))
+
+
+def replay(problem: Problem, traj: Trajectory, dense: int = 0):
+    """Integrate the solver's heading through the true kinematics.
+
+    Returns (terminal_miss, replay_cost, samples) where samples is (dense, 3) of
+    (t, x1, x2) when ``dense`` > 0, else None."""
+    psi = _spline(traj.t, np.unwrap(traj.psi))
+    v, tf = problem.speed, traj.tf
+
+    def rhs(t, y):
+        h = psi(t)
+        return [v * np.cos(h), v * np.sin(h), running_cost(problem, y[0], y[1], t)]
+
+    sol = solve_ivp(rhs, (0.0, tf), [*problem.start, 0.0], method="DOP853",
+                    rtol=1e-10, atol=1e-10, dense_output=dense > 0)
+    if not sol.success:
+        return float("nan"), float("nan"), None
+    end = sol.y[:, -1]
+    miss = float(np.hypot(end[0] - problem.goal[0], end[1] - problem.goal[1]))
+    samples = None
+    if dense:
+        ts = np.linspace(0.0, tf, dense)
+        samples = np.column_stack([ts, sol.sol(ts)[:2].T])
+    return miss, float(end[2]), samples
+
+
+def recover_costates(problem: Problem, traj: Trajectory, t: np.ndarray) -> np.ndarray:
+    """Co-states at times t for a trajectory that has none (see module docstring)."""
+    v, lam, f = problem.speed, problem.lam, problem.field
+    xs, psi = _spline(traj.t, traj.x), _spline(traj.t, np.unwrap(traj.psi))
+    if not f.time_varying:
+        x, h = xs(t), psi(t)
+        scale = -(lam + threat.value(f, x[:, 0], x[:, 1], t)) / v
+        return np.column_stack([scale * np.cos(h), scale * np.sin(h)])
+    tf = traj.tf
+    xe, he = xs(tf), psi(tf)
+    pf = -(lam + threat.value(f, xe[0], xe[1], tf)) / v * np.array([np.cos(he), np.sin(he)])
+
+    def rhs(s, p):
+        x = xs(s)
+        g1, g2 = threat.gradient(f, x[0], x[1], s)
+        return [-g1, -g2]
+
+    sol = solve_ivp(rhs, (tf, 0.0), pf, method="DOP853", rtol=1e-10, atol=1e-10,
+                    t_eval=t[::-1], dense_output=False)
+    if not sol.success or sol.y.shape[1] != t.size:
+        return np.full((t.size, 2), np.nan)
+    return sol.y[:, ::-1].T
+
+
+def residuals(problem: Problem, traj: Trajectory, n: int = N_RESIDUAL_POINTS):
+    """Unweighted L1-L9 on n uniform tau points, and where the co-states came from."""
+    tf = traj.tf
+    tau = np.linspace(0.0, 1.0, n)
+    t = tau * tf
+    xs, psi_s = _spline(traj.t, traj.x), _spline(traj.t, np.unwrap(traj.psi))
+    if traj.p is not None:
+        ps, source = _spline(traj.t, traj.p), "solver"
+    else:
+        # Recover on a fine grid, then spline it for the derivatives.
+        tt = np.linspace(0.0, tf, max(4 * n, traj.t.size))
+        ps, source = _spline(tt, recover_costates(problem, traj, tt)), "recovered"
+    x, dx = xs(t), xs(t, 1) * tf
+    p, dp = ps(t), ps(t, 1) * tf
+    psi, dpsi = psi_s(t), psi_s(t, 1) * tf
+    f, v = problem.field, problem.speed
+    c = threat.value(f, x[:, 0], x[:, 1], t)
+    c1, c2 = threat.gradient(f, x[:, 0], x[:, 1], t)
+    ct = threat.time_derivative(f, x[:, 0], x[:, 1], t)
+    u, du = np.column_stack([np.cos(psi), np.sin(psi)]), np.column_stack([-np.sin(psi), np.cos(psi)])
+    # dH/dtau by the chain rule on the interpolants (exact for the interpolated trajectory).
+    dH = c1 * dx[:, 0] + c2 * dx[:, 1] + tf * ct + v * (
+        (dp * u).sum(1) + (p * du).sum(1) * dpsi)
+    terms = residual_terms(
+        lam=problem.lam, speed=v, time_varying=f.time_varying, tau=tau, tf=tf,
+        x1=x[:, 0], x2=x[:, 1], psi=psi, p1=p[:, 0], p2=p[:, 1], dx1=dx[:, 0], dx2=dx[:, 1],
+        dp1=dp[:, 0], dp2=dp[:, 1], dH=dH, c=c, c1=c1, c2=c2, ct=ct,
+        x0=problem.x0, xf=problem.xf)
+    # L8/L9 on the solver's own end points, not on the interpolant's.
+    terms["L8"] = float(np.sum((traj.x[0] - problem.x0) ** 2))
+    terms["L9"] = float(np.sum((traj.x[-1] - problem.xf) ** 2))
+    return {k: float(terms[k]) for k in LOSS_NAMES}, source
+
+
+def evaluate(problem: Problem, traj: Trajectory | None, miss_tol: float = MISS_TOL) -> Evaluation:
+    """Score one trajectory; an unusable one gives NaNs and ``feasible = False``."""
+    ev = Evaluation()
+    if traj is None or traj.check() is not None:
+        return ev
+    ev.tf = traj.tf
+    ev.cost = trajectory_cost(problem, traj)
+    ev.cost_paper = paper_cost(problem, traj)
+    ev.terminal_miss, ev.replay_cost, _ = replay(problem, traj)
+    ev.residuals, ev.costate_source = residuals(problem, traj)
+    ev.feasible = bool(np.isfinite(ev.terminal_miss) and ev.terminal_miss <= miss_tol)
+    return ev
+
+
+def score(problem: Problem, output: SolverOutput, miss_tol: float = MISS_TOL) -> Evaluation:
+    """Evaluate a solver's output; a failed solve is never feasible."""
+    ev = evaluate(problem, output.trajectory, miss_tol)
+    if output.status != "ok":
+        ev.feasible = False
+    return ev
+
+
+def relative_gaps(costs, feasible, reference: float | None = None) -> np.ndarray:
+    """delta_k = (J_k - J_best) / J_best with J_best the least feasible cost (and
+    ``reference`` when given); NaN where no feasible cost exists or J_k is NaN."""
+    costs = np.asarray(costs, dtype=float)
+    ok = np.asarray(feasible, dtype=bool) & np.isfinite(costs)
+    pool = list(costs[ok]) + ([reference] if reference is not None and np.isfinite(reference) else [])
+    if not pool:
+        return np.full(costs.shape, np.nan)
+    best = min(pool)
+    return (costs - best) / best
+
+
+def trajectory_table(problem: Problem, traj: Trajectory) -> dict[str, np.ndarray]:
+    """Columns for the trajectory CSV (the paper authors' analysis scripts read these names)."""
+    p = traj.p if traj.p is not None else recover_costates(problem, traj, traj.t)
+    c = threat.value(problem.field, traj.x[:, 0], traj.x[:, 1], traj.t)
+    v, psi = problem.speed, traj.psi
+    n = traj.t.size
+    return {
+        "time": traj.t, "tau": traj.t / traj.tf, "x1": traj.x[:, 0], "x2": traj.x[:, 1], "psi": psi,
+        "p1": p[:, 0], "p2": p[:, 1],
+        "hamiltonian": problem.lam + c + v * (p[:, 0] * np.cos(psi) + p[:, 1] * np.sin(psi)),
+        "control_constraint": v * (-p[:, 0] * np.sin(psi) + p[:, 1] * np.cos(psi)),
+        "threat": c,
+        "x0": np.full(n, problem.start[0]), "y0": np.full(n, problem.start[1]),
+        "xf": np.full(n, problem.goal[0]), "yf": np.full(n, problem.goal[1]),
+    }
+
+
+def write_trajectory_csv(path, problem: Problem, traj: Trajectory) -> None:
+    from mintex.io import atomic_write_text
+
+    cols = trajectory_table(problem, traj)
+    names = list(cols)
+    rows = np.column_stack([cols[k] for k in names])
+    lines = [",".join(names)] + [",".join(f"{v:.10g}" for v in r) for r in rows]
+    atomic_write_text(path, "\n".join(lines) + "\n")

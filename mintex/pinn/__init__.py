@@ -1,0 +1,1 @@
+"""PINN solvers (the method of the seed paper)."""

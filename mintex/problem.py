@@ -1,0 +1,259 @@
+"""The common problem spec: a frozen, typed value every solver and the evaluator share.
+
+A problem is a workspace box, a constant speed v, the running-cost constant lam
+(lambda), a threat field made of Gaussian radial basis functions, and a start and
+goal.  It is read from and written to JSON in exactly one form (see README "File
+format"); every malformed input raises :class:`ProblemError` whose message names
+the offending key, e.g. ``field.rbf[2].Lambda``.
+
+    >>> from mintex.problem import load_problem
+    >>> prob = load_problem("problem.json")
+    >>> prob.field.threat(prob.start, 0.0)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+FIELD_KINDS = ("static", "time_varying")
+# Peak-amplitude multiplier range of the time-varying form (a0/2)(1.5 + cos(a0 t)) / a0.
+TV_AMPLITUDE_RANGE = (0.25, 1.25)
+
+
+class ProblemError(ValueError):
+    """Invalid problem input; the message is one line and names the offending key."""
+
+
+def _fmt(value: Any) -> str:
+    text = json.dumps(value) if not isinstance(value, np.ndarray) else json.dumps(value.tolist())
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _number(value: Any, key: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ProblemError(f"{key} = {_fmt(value)}: expected a number")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ProblemError(f"{key} = {value}: must be finite")
+    if positive and value <= 0:
+        raise ProblemError(f"{key} = {value}: must be > 0")
+    if nonneg and value < 0:
+        raise ProblemError(f"{key} = {value}: must be >= 0")
+    return value
+
+
+def _vector(value: Any, key: str, n: int = 2) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or len(value) != n:
+        raise ProblemError(f"{key} = {_fmt(value)}: expected a list of {n} numbers")
+    return tuple(_number(v, f"{key}[{i}]") for i, v in enumerate(value))
+
+
+def _keys(obj: Any, key: str, required: set[str], optional: set[str] = frozenset()) -> None:
+    if not isinstance(obj, dict):
+        raise ProblemError(f"{key or 'problem'} = {_fmt(obj)}: expected a JSON object")
+    prefix = f"{key}." if key else ""
+    for k in sorted(required - obj.keys()):
+        raise ProblemError(f"{prefix}{k}: missing key")
+    for k in sorted(obj.keys() - required - optional):
+        raise ProblemError(f"{prefix}{k}: unknown key")
+
+
+@dataclass(frozen=True)
+class RBF:
+    """One Gaussian peak a0 * exp(-1/2 (x-center)^T Lambda (x-center))."""
+
+    a0: float
+    center: tuple[float, float]
+    Lambda: tuple[tuple[float, float], tuple[float, float]]
+
+    def to_json(self) -> dict:
+        return {"a0": self.a0, "center": list(self.center), "Lambda": [list(r) for r in self.Lambda]}
+
+    @staticmethod
+    def from_json(obj: Any, key: str) -> RBF:
+        _keys(obj, key, {"a0", "center", "Lambda"})
+        a0 = _number(obj["a0"], f"{key}.a0")
+        center = _vector(obj["center"], f"{key}.center")
+        lam = obj["Lambda"]
+        if not isinstance(lam, (list, tuple)) or len(lam) != 2:
+            raise ProblemError(f"{key}.Lambda = {_fmt(lam)}: expected a 2x2 matrix")
+        rows = tuple(_vector(r, f"{key}.Lambda[{i}]") for i, r in enumerate(lam))
+        m = np.array(rows)
+        if abs(m[0, 1] - m[1, 0]) > 1e-12 * max(1.0, abs(m).max()):
+            raise ProblemError(f"{key}.Lambda = {_fmt(lam)}: must be symmetric")
+        if np.linalg.eigvalsh(m).min() <= 0:
+            raise ProblemError(f"{key}.Lambda = {_fmt(lam)}: must be positive definite")
+        return RBF(a0, center, rows)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class Field:
+    """A threat field c(x, t) = base + scale * sum_i w_i(t) a0_i exp(-1/2 (x-a_i)^T L_i (x-a_i)).
+
+    Static: w_i = 1.  Time-varying: w_i(t) = (1.5 + cos(a0_i t)) / 2.  Evaluation
+    (value, gradient, time derivative) lives in :mod:`mintex.threat`, written once
+    for numpy, torch and CasADi; the methods here are numpy conveniences.
+    """
+
+    kind: str
+    rbf: tuple[RBF, ...]
+    base: float = 1.0
+    scale: float = 5.0
+
+    @property
+    def time_varying(self) -> bool:
+        return self.kind == "time_varying"
+
+    @cached_property
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Stacked parameters: a0 (K,), center (K,2), Lambda (K,2,2)."""
+        return {
+            "a0": np.array([r.a0 for r in self.rbf], dtype=float).reshape(-1),
+            "center": np.array([r.center for r in self.rbf], dtype=float).reshape(-1, 2),
+            "Lambda": np.array([r.Lambda for r in self.rbf], dtype=float).reshape(-1, 2, 2),
+        }
+
+    def lower_bound(self) -> float:
+        """A guaranteed lower bound of c over space and time."""
+        amp = TV_AMPLITUDE_RANGE[1] if self.time_varying else 1.0
+        return self.base + sum(min(0.0, self.scale * r.a0) * amp for r in self.rbf)
+
+    def threat(self, x, t=0.0):
+        from mintex import threat
+
+        return threat.value(self, np.asarray(x, float)[..., 0], np.asarray(x, float)[..., 1], t)
+
+    def gradient(self, x, t=0.0):
+        from mintex import threat
+
+        x = np.asarray(x, float)
+        g1, g2 = threat.gradient(self, x[..., 0], x[..., 1], t)
+        return np.stack(np.broadcast_arrays(g1, g2), axis=-1)
+
+    def dt(self, x, t=0.0):
+        from mintex import threat
+
+        x = np.asarray(x, float)
+        return threat.time_derivative(self, x[..., 0], x[..., 1], t)
+
+    def to_json(self) -> dict:
+        return {"kind": self.kind, "base": self.base, "scale": self.scale,
+                "rbf": [r.to_json() for r in self.rbf]}
+
+    @staticmethod
+    def from_json(obj: Any, key: str = "field") -> Field:
+        if isinstance(obj, str):
+            from mintex.presets import field_preset
+
+            return field_preset(obj, key)
+        _keys(obj, key, {"kind", "rbf"}, {"base", "scale"})
+        kind = obj["kind"]
+        if kind not in FIELD_KINDS:
+            raise ProblemError(f"{key}.kind = {_fmt(kind)}: must be one of {', '.join(FIELD_KINDS)}")
+        if not isinstance(obj["rbf"], list):
+            raise ProblemError(f"{key}.rbf = {_fmt(obj['rbf'])}: expected a list of peaks")
+        rbf = tuple(RBF.from_json(r, f"{key}.rbf[{i}]") for i, r in enumerate(obj["rbf"]))
+        base = _number(obj.get("base", 1.0), f"{key}.base")
+        scale = _number(obj.get("scale", 5.0), f"{key}.scale")
+        field = Field(kind, rbf, base, scale)
+        if field.lower_bound() < 0:
+            raise ProblemError(
+                f"{key} can go negative (lower bound {field.lower_bound():.4g}): "
+                "raise base or make the peaks' scale*a0 non-negative")
+        return field
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One minimum-threat-exposure problem: minimize J = int_0^tf (lam + c(x,t)) dt, tf free."""
+
+    workspace: tuple[tuple[float, float], tuple[float, float]]
+    speed: float
+    lam: float
+    field: Field
+    start: tuple[float, float]
+    goal: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        if self.lam + self.field.lower_bound() <= 0:
+            raise ProblemError(
+                f"lam = {self.lam}: lam + (lower bound of the field) must be > 0, "
+                "otherwise the running cost can vanish and the problem is degenerate")
+        for name in ("start", "goal"):
+            pt = getattr(self, name)
+            for i, (lo, hi) in enumerate(self.workspace):
+                if not lo <= pt[i] <= hi:
+                    raise ProblemError(f"{name} = {list(pt)}: outside the workspace {list(self.workspace)}")
+        if np.hypot(self.goal[0] - self.start[0], self.goal[1] - self.start[1]) < 1e-9:
+            raise ProblemError(f"goal = {list(self.goal)}: equals start")
+
+    # -- convenience ---------------------------------------------------------------
+    @property
+    def x0(self) -> np.ndarray:
+        return np.array(self.start, dtype=float)
+
+    @property
+    def xf(self) -> np.ndarray:
+        return np.array(self.goal, dtype=float)
+
+    @property
+    def distance(self) -> float:
+        return float(np.linalg.norm(self.xf - self.x0))
+
+    def with_endpoints(self, start, goal) -> Problem:
+        """The same field and vehicle with other endpoints (validated)."""
+        return dataclasses.replace(self, start=tuple(float(v) for v in start),
+                                   goal=tuple(float(v) for v in goal))
+
+    def to_json(self) -> dict:
+        return {"workspace": [list(w) for w in self.workspace], "speed": self.speed, "lam": self.lam,
+                "field": self.field.to_json(), "start": list(self.start), "goal": list(self.goal)}
+
+    def dumps(self) -> str:
+        return json.dumps(self.to_json(), indent=1)
+
+    @staticmethod
+    def from_json(obj: Any) -> Problem:
+        _keys(obj, "", {"workspace", "speed", "lam", "field", "start", "goal"})
+        workspace = parse_workspace(obj["workspace"])
+        speed = _number(obj["speed"], "speed", positive=True)
+        lam = _number(obj["lam"], "lam", nonneg=True)
+        field = Field.from_json(obj["field"], "field")
+        return Problem(workspace, speed, lam, field, _vector(obj["start"], "start"),
+                       _vector(obj["goal"], "goal"))
+
+
+def parse_workspace(ws: Any, key: str = "workspace") -> tuple[tuple[float, float], tuple[float, float]]:
+    if not isinstance(ws, (list, tuple)) or len(ws) != 2:
+        raise ProblemError(f"{key} = {_fmt(ws)}: expected [[x1min, x1max], [x2min, x2max]]")
+    box = tuple(_vector(r, f"{key}[{i}]") for i, r in enumerate(ws))
+    for i, (lo, hi) in enumerate(box):
+        if not lo < hi:
+            raise ProblemError(f"{key}[{i}] = {list(box[i])}: min must be < max")
+    return box  # type: ignore[return-value]
+
+
+def loads_problem(text: str, source: str = "problem") -> Problem:
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ProblemError(f"{source}: malformed JSON ({exc.msg} at line {exc.lineno} "
+                           f"column {exc.colno})") from None
+    return Problem.from_json(obj)
+
+
+def load_problem(path: str | Path) -> Problem:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ProblemError(f"{path}: cannot read ({exc.strerror})") from None
+    return loads_problem(text, str(path))

@@ -1,0 +1,79 @@
+"""What every solver returns: a trajectory (t, x, psi[, p]) plus a status.
+
+Solvers never score themselves; :mod:`mintex.evaluate` does, identically for all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+STATUSES = ("ok", "failed", "timeout")
+
+
+@dataclass
+class Trajectory:
+    """Samples of one trajectory: times t (n,) from 0 to tf, positions x (n, 2),
+    headings psi (n,) in radians, and co-states p (n, 2) when the method has them."""
+
+    t: np.ndarray  # (n,)
+    x: np.ndarray  # (n, 2)
+    psi: np.ndarray  # (n,)
+    p: np.ndarray | None = None  # (n, 2)
+
+    def __post_init__(self) -> None:
+        self.t = np.asarray(self.t, dtype=float).reshape(-1)
+        self.x = np.asarray(self.x, dtype=float).reshape(-1, 2)
+        self.psi = np.asarray(self.psi, dtype=float).reshape(-1)
+        if self.p is not None:
+            self.p = np.asarray(self.p, dtype=float).reshape(-1, 2)
+
+    @property
+    def tf(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    def check(self) -> str | None:
+        """Why this trajectory cannot be scored, or None when it can."""
+        n = self.t.size
+        if n < 2:
+            return "trajectory has fewer than 2 points"
+        if self.x.shape[0] != n or self.psi.size != n or (self.p is not None and self.p.shape[0] != n):
+            return "trajectory arrays have different lengths"
+        arrays = [self.t, self.x, self.psi] + ([self.p] if self.p is not None else [])
+        if not all(np.isfinite(a).all() for a in arrays):
+            return "trajectory contains non-finite values"
+        if abs(self.t[0]) > 1e-9:
+            return f"trajectory must start at t = 0 (got {self.t[0]:.3g})"
+        if np.any(np.diff(self.t) <= 0):
+            return "trajectory times are not strictly increasing"
+        return None
+
+    def to_dict(self) -> dict:
+        d = {"t": self.t.tolist(), "x": self.x.tolist(), "psi": self.psi.tolist()}
+        d["p"] = None if self.p is None else self.p.tolist()
+        return d
+
+    @staticmethod
+    def from_dict(d: dict) -> Trajectory:
+        return Trajectory(d["t"], d["x"], d["psi"], d.get("p"))
+
+
+@dataclass
+class SolverOutput:
+    """A solver's answer: status ok|failed|timeout, a message, the trajectory (None
+    when it has none), its iteration count and any solver-specific information."""
+
+    status: str
+    message: str = ""
+    trajectory: Trajectory | None = None
+    iterations: int | None = None
+    info: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.status not in STATUSES:
+            raise ValueError(f"status must be one of {STATUSES}, got {self.status!r}")
+
+    @staticmethod
+    def failed(message: str, **info) -> SolverOutput:
+        return SolverOutput("failed", message, None, info=info)
