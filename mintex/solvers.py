@@ -20,7 +20,7 @@ reason* when a dependency is missing instead of breaking the listing.
 The construction is the one-time build (timed as ``build_time_s``); ``solve`` is the
 timed solve of one endpoint pair of the same field. Solvers never score
 themselves: :mod:`mintex.evaluate` does. Solvers are discovered from the modules of
-the ``baselines`` package, from ``mintex.pinn``, from the ``mintex.solvers`` entry
+the ``baselines`` package, from ``mintex.pinn``, and ``mintex.pinn.conditioned``, from the ``mintex.solvers`` entry
 point group and from the modules named in ``$MINTEX_SOLVERS`` (comma separated).
 """
 
@@ -38,7 +38,7 @@ from mintex.trajectory import SolverOutput
 
 SOLVER_NAMES = ("collocation", "shooting-scipy", "shooting-gekko", "reference", "pinn",
                 "pinn-x0", "pinn-pair")
-BUILTIN_MODULES = ("mintex.pinn",)
+BUILTIN_MODULES = ("mintex.pinn.solver", "mintex.pinn.conditioned")
 
 
 class Solver:
