@@ -1,0 +1,103 @@
+"""The solver registry (generic test over every registered solver) and `python -m mintex.solve`."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mintex import solvers
+from mintex.evaluate import score
+from mintex.problem import RBF, Field, Problem
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+WS = ((-15.0, 15.0), (-15.0, 15.0))
+# A tiny problem: one peak beside the start-goal line.
+TINY = Problem(WS, 10.0, 0.0, Field("static", (RBF(1.0, (0.0, 1.5), ((0.5, 0.0), (0.0, 0.5))),), 1.0, 5.0),
+               (-5.0, 0.0), (5.0, 0.0))
+
+
+def run_cli(*args, env_extra=None, timeout=600):
+    env = {**os.environ, "MINTEX_SOLVERS": "tests.example_solvers", **(env_extra or {})}
+    return subprocess.run([sys.executable, "-m", "mintex.solve", *args], capture_output=True, text=True,
+                          cwd=ROOT, env=env, timeout=timeout)
+
+
+REAL = [e.name for e in solvers.entries()]
+
+
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("name", REAL)
+def test_every_registered_solver_solves_a_tiny_problem(name):
+    entry = solvers.discover()[name]
+    if not entry.available:
+        pytest.skip(entry.reason)
+    cls = entry.cls
+    assert cls.name and cls.description and cls.handles
+    preset = "smoke" if "smoke" in cls.presets else None
+    solver = cls(TINY, preset, {})
+    out = solver.solve(TINY)
+    ev = score(TINY, out)
+    assert out.status == "ok", out.message
+    assert np.isfinite(ev.cost) and np.isfinite(ev.terminal_miss)
+    assert set(ev.residuals) == {f"L{k}" for k in range(1, 10)}
+    # Lower bound: no path is shorter than the straight line and c >= base everywhere.
+    assert ev.cost >= TINY.field.base * TINY.distance / TINY.speed - 1e-9
+
+
+def test_unavailable_and_broken_solvers_are_listed_not_raised():
+    r = run_cli("--list", env_extra={"MINTEX_SOLVERS": "tests.example_solvers,no_such_module_xyz"})
+    assert r.returncode == 0, r.stderr
+    assert "needs-missing-dep" in r.stdout and "missing dependency" in r.stdout
+    assert "no_such_module_xyz" in r.stdout and "import failed" in r.stdout
+    assert "straight-line" in r.stdout
+
+
+def test_solve_cli_end_to_end(tmp_path):
+    prob = tmp_path / "p.json"
+    prob.write_text(TINY.dumps())
+    r = run_cli(str(prob), "--solver", "straight-line", "--trajectory", str(tmp_path / "t.csv"),
+                "--plot", str(tmp_path / "t.png"))
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    for key in ["solver", "status", "message", "cost", "cost_paper", "replay_cost", "terminal_miss", "tf",
+                "wall_time_s", "residuals"]:
+        assert key in out
+    assert out["status"] == "ok" and set(out["residuals"]) == {f"L{k}" for k in range(1, 10)}
+    assert (tmp_path / "t.csv").stat().st_size > 0 and (tmp_path / "t.png").stat().st_size > 0
+    assert len(r.stdout.strip().splitlines()) == 1
+
+
+def test_solve_cli_timeout_kills_and_exits_1(tmp_path):
+    prob = tmp_path / "p.json"
+    prob.write_text(TINY.dumps())
+    r = run_cli(str(prob), "--solver", "straight-line", "--preset", "slow", "--timeout", "3")
+    assert r.returncode == 1
+    assert json.loads(r.stdout)["status"] == "timeout"
+
+
+@pytest.mark.parametrize("args,message", [
+    (["missing.json", "--solver", "straight-line"], "missing.json: cannot read"),
+    (["{bad}", "--solver", "straight-line"], "malformed JSON"),
+    (["{good}", "--solver", "nope"], "unknown solver 'nope'"),
+    (["{good}", "--solver", "needs-missing-dep"], "missing dependency"),
+    (["{good}", "--solver", "straight-line", "--preset", "turbo"], "--preset 'turbo'"),
+    (["{good}", "--solver", "straight-line", "--timeout", "-1"], "--timeout -1.0: must be > 0"),
+    (["{good}", "--solver", "straight-line", "--bogus"], "unrecognized arguments: --bogus"),
+    (["{neg}", "--solver", "straight-line"], "speed = -1.0: must be > 0"),
+])
+def test_invalid_input_exits_2_with_one_line(tmp_path, args, message):
+    (tmp_path / "good.json").write_text(TINY.dumps())
+    (tmp_path / "bad.json").write_text("{not json")
+    neg = TINY.to_json()
+    neg["speed"] = -1
+    (tmp_path / "neg.json").write_text(json.dumps(neg))
+    args = [a.format(good=tmp_path / "good.json", bad=tmp_path / "bad.json", neg=tmp_path / "neg.json")
+            for a in args]
+    r = run_cli(*args)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert message in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert r.stdout == ""
