@@ -4,7 +4,7 @@ STAMP   := .venv/.installed
 TRIALS  ?= 50
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test lint benchmark benchmark-static benchmark-tv benchmark-paper smoke \
+.PHONY: install test lint benchmark benchmark-static benchmark-tv benchmark-x0 benchmark-paper smoke \
         bench-classical bench-pinn bench-conditioned clean
 
 install: $(STAMP)
@@ -22,23 +22,37 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(PY) -m ruff check mintex baselines tests benchmarks
 
-# The main job: static + time-varying paper-field benchmarks (fast preset, all solvers) and reports.
+# The main job: static + time-varying paper-field benchmarks (fast preset, all solvers but
+# pinn-x0, which trains once per goal: see benchmark-x0) and their reports. Resumable.
+WORKERS ?= 1
+TIMEOUT ?= 300
+COMPARE := $(PY) -m mintex.compare --trials $(TRIALS) --workers $(WORKERS) --timeout $(TIMEOUT) --resume
 benchmark: benchmark-static benchmark-tv
 
 benchmark-static: $(STAMP)
-	$(PY) -m mintex.compare --field paper-static --trials $(TRIALS) --preset fast --out runs/paper-static --resume
+	$(COMPARE) --field paper-static --preset fast --exclude pinn-x0 --out runs/paper-static
 	$(PY) -m mintex.report runs/paper-static
 
 benchmark-tv: $(STAMP)
-	$(PY) -m mintex.compare --field paper-time-varying --trials $(TRIALS) --preset fast --out runs/paper-time-varying --resume
+	$(COMPARE) --field paper-time-varying --preset fast --exclude pinn-x0 --out runs/paper-time-varying
 	$(PY) -m mintex.report runs/paper-time-varying
 
+# Fixed goal: pinn-x0 trains once and answers every start.
+benchmark-x0: $(STAMP)
+	$(COMPARE) --field paper-static --preset fast --goal 10 8 --out runs/paper-static-goal
+	$(PY) -m mintex.report runs/paper-static-goal
+
+PAPER_TIMEOUT ?= 3600
 benchmark-paper: $(STAMP)
-	$(PY) -m mintex.compare --field paper-static --trials $(TRIALS) --preset paper --out runs/paper-static-paperpreset --resume
+	$(COMPARE) --field paper-static --preset paper --timeout $(PAPER_TIMEOUT) --out runs/paper-static-paperpreset
 	$(PY) -m mintex.report runs/paper-static-paperpreset
 
+# 3 trials, smoke preset, all solvers, then the report (replaced on every run). The goal is
+# fixed so that pinn-x0 trains once instead of once per trial.
 smoke: $(STAMP)
-	$(PY) -m mintex.compare --field paper-static --trials 3 --preset smoke --out runs/smoke
+	rm -rf runs/smoke reports/smoke
+	$(PY) -m mintex.compare --field paper-static --trials 3 --preset smoke --goal 10 8 --timeout $(TIMEOUT) \
+		--out runs/smoke
 	$(PY) -m mintex.report runs/smoke
 
 # Per-solver benchmarks whose printed figures are quoted in the README.

@@ -14,7 +14,12 @@ For a :class:`~mintex.trajectory.Trajectory` it computes
   H = 0 and dH/dpsi = 0, p = -(lam + c)/v (cos psi, sin psi); time-varying fields
   by integrating dp/dt = -grad c backward from the same transversality value at tf.
 
-``feasible`` is ``terminal_miss <= miss_tol``; :func:`relative_gaps` turns the
+- ``workspace_excursion``: how far (metres) the solver's trajectory or its replay
+  leaves the workspace box (0 inside). The workspace is a constraint of the
+  problem: a path that cuts outside it can look cheaper than the true optimum.
+
+``feasible`` is ``terminal_miss <= miss_tol`` and ``workspace_excursion <= miss_tol``;
+:func:`relative_gaps` turns the
 costs of several solvers on one problem into delta = (J - J_best) / J_best.
 """
 
@@ -45,6 +50,7 @@ class Evaluation:
     replay_cost: float = float("nan")
     terminal_miss: float = float("nan")
     tf: float = float("nan")
+    workspace_excursion: float = float("nan")
     feasible: bool = False
     residuals: dict = field(default_factory=lambda: {k: float("nan") for k in LOSS_NAMES})
     costate_source: str = ""  # "solver" or "recovered"
@@ -102,6 +108,14 @@ def replay(problem: Problem, traj: Trajectory, dense: int = 0):
         ts = np.linspace(0.0, tf, dense)
         samples = np.column_stack([ts, sol.sol(ts)[:2].T])
     return miss, float(end[2]), samples
+
+
+def workspace_excursion(problem: Problem, points: np.ndarray) -> float:
+    """Largest distance of the (k, 2) points outside the workspace box (0 when all are inside)."""
+    (a, b), (c, d) = problem.workspace
+    dx = np.maximum(0.0, np.maximum(a - points[:, 0], points[:, 0] - b))
+    dy = np.maximum(0.0, np.maximum(c - points[:, 1], points[:, 1] - d))
+    return float(np.max(np.hypot(dx, dy))) if points.size else 0.0
 
 
 def recover_costates(problem: Problem, traj: Trajectory, t: np.ndarray) -> np.ndarray:
@@ -170,9 +184,13 @@ def evaluate(problem: Problem, traj: Trajectory | None, miss_tol: float = MISS_T
     ev.tf = traj.tf
     ev.cost = trajectory_cost(problem, traj)
     ev.cost_paper = paper_cost(problem, traj)
-    ev.terminal_miss, ev.replay_cost, _ = replay(problem, traj)
+    ev.terminal_miss, ev.replay_cost, replayed = replay(problem, traj, dense=2048)
     ev.residuals, ev.costate_source = residuals(problem, traj)
-    ev.feasible = bool(np.isfinite(ev.terminal_miss) and ev.terminal_miss <= miss_tol)
+    dense = _spline(traj.t, traj.x)(np.linspace(0.0, traj.tf, 2048))
+    pts = [traj.x, dense] + ([replayed[:, 1:]] if replayed is not None else [])
+    ev.workspace_excursion = workspace_excursion(problem, np.vstack(pts))
+    ev.feasible = bool(np.isfinite(ev.terminal_miss) and ev.terminal_miss <= miss_tol
+                       and ev.workspace_excursion <= miss_tol)
     return ev
 
 

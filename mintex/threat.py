@@ -21,14 +21,26 @@ from mintex.problem import Field
 
 
 def _backend(*values):
-    """The math module (numpy, torch or casadi) that matches the inputs."""
+    """The math module (numpy, torch, casadi, or Gekko's functions) that matches the inputs."""
     for v in values:
         mod = type(v).__module__
         if mod.startswith("casadi"):
             return importlib.import_module("casadi")
         if mod.startswith("torch"):
             return importlib.import_module("torch")
+        if mod.startswith("gekko"):
+            return _gekko_math()
     return np
+
+
+def _gekko_math():
+    """exp/sin/cos of Gekko expressions (GEKKO's own functions; they do not use the model)."""
+    from types import SimpleNamespace
+
+    from gekko import GEKKO
+
+    return SimpleNamespace(exp=lambda x: GEKKO.exp(None, x), sin=lambda x: GEKKO.sin(None, x),
+                           cos=lambda x: GEKKO.cos(None, x))
 
 
 def _terms(field: Field, x1, x2, t):

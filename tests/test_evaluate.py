@@ -176,3 +176,17 @@ def test_trajectory_csv_has_the_analysis_columns(tmp_path):
     table = trajectory_table(prob, traj)
     np.testing.assert_allclose(table["hamiltonian"], 0, atol=1e-12)  # recovered p gives H = 0
     assert len(path.read_text().splitlines()) == traj.t.size + 1
+
+
+def test_a_path_outside_the_workspace_is_infeasible():
+    # Straight line hugging x2 = 14 but bulging to x2 = 16 (outside the [-15, 15] box).
+    prob = Problem(WS, 10.0, 0.0, Field("static", (), 1.0, 5.0), (-10.0, 14.0), (10.0, 14.0))
+    t = np.linspace(0, 1, 400)
+    x = np.column_stack([-10 + 20 * t, 14 + 2 * np.sin(np.pi * t)])
+    v = np.gradient(x, t, axis=0)
+    tf = np.trapezoid(np.hypot(*v.T), t) / 10.0
+    traj = Trajectory(t * tf, x, np.arctan2(v[:, 1], v[:, 0]))
+    ev = evaluate(prob, traj)
+    assert ev.workspace_excursion == pytest.approx(1.0, abs=1e-3)
+    assert not ev.feasible
+    assert evaluate(prob, straight(prob)).workspace_excursion == 0.0

@@ -25,7 +25,8 @@ def run_cli(*args, env_extra=None, timeout=600):
                           cwd=ROOT, env=env, timeout=timeout)
 
 
-REAL = [e.name for e in solvers.entries()]
+# Real solvers only: test-only solvers (tests/*.py, some broken on purpose) are registered by other tests.
+REAL = [e.name for e in solvers.entries() if not e.module.startswith("tests.")]
 
 
 @pytest.mark.timeout(600)

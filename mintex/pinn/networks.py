@@ -5,6 +5,7 @@
 - :class:`StateNet`: inputs (conditioning z, tau) -> (x1, x2, psi) at tau and tf
   (the paper's 3 x 128 adaptive-sine state network).
 - :class:`CostateNet`: inputs (z, tau) -> (p1, p2) (the paper's 5 x 128 SiLU network).
+- :func:`mlp_tangent`: an :func:`mlp` and its forward-mode derivative in one pass.
 
 ``z`` is the conditioning vector: the start x0 (2) for the paper's networks and
 ``pinn-x0``, start and goal (4) for ``pinn-pair``.  Inputs are expected already
@@ -74,3 +75,27 @@ class CostateNet(nn.Module):
 def default_device() -> torch.device:
     """CUDA when present, else the CPU."""
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def mlp_tangent(net: nn.Sequential, x: torch.Tensor, dx: torch.Tensor):
+    """(net(x), J_net(x) dx) by propagating the tangent ``dx`` through the layers by hand.
+
+    The same numbers as ``torch.func.jvp(net, (x,), (dx,))`` (forward-mode AD), at about
+    half its cost for these small networks: one extra matmul per layer, no dual tensors.
+    Supports the activations of :func:`mlp`; x, dx (..., n_in) -> (..., n_out) twice."""
+    h, dh = x, dx
+    for mod in net:
+        if isinstance(mod, nn.Linear):
+            h, dh = mod(h), dh @ mod.weight.T
+        elif isinstance(mod, nn.Tanh):
+            h = torch.tanh(h)
+            dh = (1 - h * h) * dh
+        elif isinstance(mod, nn.SiLU):
+            s = torch.sigmoid(h)
+            h, dh = h * s, (s * (1 + h * (1 - s))) * dh
+        elif isinstance(mod, AdaptiveSine):
+            bh = mod.beta * h
+            h, dh = mod.alpha * torch.sin(bh), (mod.alpha * mod.beta * torch.cos(bh)) * dh
+        else:
+            raise TypeError(f"mlp_tangent: unsupported layer {type(mod).__name__}")
+    return h, dh

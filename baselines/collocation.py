@@ -1,0 +1,136 @@
+"""`collocation`: direct Hermite-Simpson collocation with CasADi Opti + Ipopt, multi-start.
+
+The NLP (see :mod:`baselines._nlp`) is built once per field; every endpoint pair
+only sets the start/goal parameters and an initial guess.  Each pair is solved
+from several guesses and the cheapest converged solution is returned:
+
+- ``fmm``: the fast-marching path (:mod:`baselines._eikonal`) on a coarse grid
+  (static fields: the Eikonal optimum; time-varying fields: the path for the
+  time-averaged field, a heuristic guess);
+- ``straight``: the start-goal segment;
+- ``bend+b`` / ``bend-b``: sine-shaped detours, lateral size b * |goal - start|.
+
+Co-states come from the multipliers of the collocation defects.  With
+``mesh_check=true`` the best solution is re-solved on a 2N mesh and
+``info["mesh_check"]`` reports the relative change of the NLP cost.
+
+    python -m mintex.solve problem.json --solver collocation [--preset fast]
+        [--option N=200] [--option mesh_check=true] [--option 'bends=[0.3,-0.3,0.6]']
+
+Presets: ``default`` solves every start; ``fast`` tries the starts in order and
+stops at the first that converges (static: fmm, straight, bends, so usually one
+NLP solve from the Eikonal seed; time-varying: straight, fmm, bends, a local
+answer only).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, fields
+
+from mintex.problem import Problem
+from mintex.solvers import Solver, register
+from mintex.trajectory import SolverOutput
+
+
+@dataclass
+class CollocationConfig:
+    N: int = 100  # mesh intervals; HS with N = 100 is within ~1e-6 relative of N = 200 on the paper field
+    bends: tuple = (0.3, -0.3)  # lateral detour guesses; +-0.3 reaches the side basins of a central peak
+    straight: bool = True  # also start from the straight line (the obvious guess; cheap)
+    fmm_grid: int = 101  # grid of the fast-marching seed (0 = no seed); 101^2 takes ~15 ms
+    fmm_time_varying: bool = True  # seed time-varying fields from the time-averaged field too
+    fallback_only: bool = False  # stop at the first converged start (preset "fast")
+    mesh_check: bool = False  # re-solve the best solution at 2N and report the cost change
+    max_iter: int = 200  # Ipopt iteration limit per start (converged starts mostly take 10-60)
+    tol: float = 1e-8  # Ipopt tolerance
+
+    @staticmethod
+    def from_options(preset: str, options: dict) -> CollocationConfig:
+        cfg = CollocationConfig(fallback_only=(preset == "fast"))
+        names = {f.name: f for f in fields(CollocationConfig)}
+        for key, value in options.items():
+            if key not in names:
+                raise ValueError(f"option {key!r}: unknown (choose from {', '.join(names)})")
+            setattr(cfg, key, _coerce(key, value, type(getattr(cfg, key))))
+        if cfg.N < 2:
+            raise ValueError(f"option N = {cfg.N}: must be >= 2")
+        return cfg
+
+
+def _coerce(key, value, kind):
+    try:
+        if kind is bool:
+            if isinstance(value, str):
+                if value.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError
+                return value.lower() in ("true", "1")
+            return bool(value)
+        if kind is tuple:
+            return tuple(float(v) for v in (value if isinstance(value, (list, tuple)) else [value]))
+        return kind(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"option {key} = {value!r}: expected {kind.__name__}") from None
+
+
+@register
+class Collocation(Solver):
+    name = "collocation"
+    handles = ("static", "time_varying")
+    requires = ("casadi", "skfmm")
+    presets = ("default", "fast")
+    description = "CasADi/Ipopt Hermite-Simpson collocation, free tf, multi-start (fmm, straight, bends)"
+
+    def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
+        super().__init__(problem, preset, options)
+        from baselines._nlp import Transcription
+
+        self.cfg = CollocationConfig.from_options(self.preset, self.options)
+        ipopt = {"max_iter": self.cfg.max_iter, "tol": self.cfg.tol}
+        self.nlp = Transcription(problem, self.cfg.N, ipopt)
+        self.nlp.warm_up()
+        self.nlp2 = None
+        if self.cfg.mesh_check:
+            self.nlp2 = Transcription(problem, 2 * self.cfg.N, ipopt)
+            self.nlp2.warm_up()
+
+    def config(self) -> dict:
+        return {"preset": self.preset, **asdict(self.cfg)}
+
+    def solve(self, problem: Problem) -> SolverOutput:
+        cpu = time.process_time()
+        try:
+            out = self._solve(problem)
+        except Exception as exc:  # noqa: BLE001 - never raise on a bad pair
+            out = SolverOutput.failed(f"collocation error: {type(exc).__name__}: {exc}"[:300])
+        out.info["cpu_s"] = time.process_time() - cpu  # CPU seconds of this process (load-independent)
+        return out
+
+    def _solve(self, problem: Problem) -> SolverOutput:
+        from baselines import _nlp
+
+        cfg = self.cfg
+        tv = problem.field.time_varying
+        use_fmm = cfg.fmm_grid > 0 and (not tv or cfg.fmm_time_varying)
+        paths = _nlp.start_paths(self.nlp, problem, cfg.bends, cfg.fmm_grid if use_fmm else 0, cfg.straight)
+        if tv and use_fmm and cfg.straight:  # the time-averaged seed is only a heuristic: straight first
+            paths[0], paths[1] = paths[1], paths[0]
+        best, attempts = _nlp.multistart(self.nlp, problem, paths, cfg.fallback_only)
+        iters = sum(a.result.iterations for a in attempts)
+        info = {"starts": _nlp.summary(attempts), "N": cfg.N}
+        if best is None:
+            last = next((a.result.trajectory for a in reversed(attempts) if a.result.trajectory is not None), None)
+            return SolverOutput("failed", _nlp.failure_message(attempts), last, iters, info)
+        info.update(best_start=best.label, nlp_cost=best.result.cost, tf=best.result.trajectory.tf)
+        if self.nlp2 is not None:
+            t0 = time.perf_counter()
+            fine = self.nlp2.solve(problem.start, problem.goal,
+                                   self.nlp2.guess_from_trajectory(best.result.trajectory))
+            rel = (best.result.cost - fine.cost) / fine.cost if fine.success else float("nan")
+            info["mesh_check"] = {"N": cfg.N, "cost_N": best.result.cost, "cost_2N": fine.cost,
+                                  "rel_change": rel, "converged_2N": fine.success,
+                                  "wall_s": time.perf_counter() - t0}
+        n_ok = sum(a.result.success for a in attempts)
+        msg = (f"best of {n_ok}/{len(attempts)} converged starts: {best.label} "
+               f"(J_nlp = {best.result.cost:.6g}, tf = {best.result.trajectory.tf:.4g} s)")
+        return SolverOutput("ok", msg, best.result.trajectory, iters, info)

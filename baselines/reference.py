@@ -1,0 +1,139 @@
+"""`reference`: the best path we can certify (static fields) or the best we know (time-varying).
+
+Static fields: fast marching solves the Eikonal equation |grad T| = (lam + c)/v
+on a fine grid (:mod:`baselines._eikonal`); its traced path lies in the basin of
+the global optimum up to grid error.  That path and a set of generic guesses
+(straight line, lateral detours) are solved with the Hermite-Simpson NLP on the
+N = 100 mesh, and the ``polish`` cheapest distinct results are re-solved on a
+finer mesh (``N_fine``, default 300).  The cheapest polished solution is the
+reference; ``info["fmm_cost"]`` is the grid's estimate T(start) of the optimal
+cost and ``info["fmm_gap"]`` the relative difference to the polished cost (a
+certificate up to grid error: a gap of order the grid error means no better
+basin exists).
+
+Time-varying fields: no global method is used; the reference is the best of a
+wide multi-start (straight, detours of +-0.15 ... +-0.8, the fast-marching path of
+the time-averaged field) polished on the fine mesh.  It is a *best-known*
+reference, not a certified one (``info["certified"] = False``).
+
+    python -m mintex.solve problem.json --solver reference [--option N_fine=400]
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, fields
+
+from mintex.problem import Problem
+from mintex.solvers import Solver, register
+from mintex.trajectory import SolverOutput
+
+STATIC_BENDS = (0.3, -0.3, 0.6, -0.6)  # detours on top of the Eikonal seed (insurance only)
+TV_BENDS = (0.15, -0.15, 0.3, -0.3, 0.5, -0.5, 0.8, -0.8)  # no global seed exists: go wide
+
+
+@dataclass
+class ReferenceConfig:
+    N: int = 100  # mesh of the multi-start stage (the same transcription as `collocation`)
+    N_fine: int = 300  # mesh of the polish; HS error scales as h^4, so 300 is ~1e-8 relative of exact
+    fmm_grid: int = 601  # Eikonal grid (0.05 m spacing on the paper workspace); order-2 fast marching
+    polish: int = 2  # how many of the cheapest distinct multi-start results are polished
+    bends: tuple = ()  # lateral detour guesses; empty = STATIC_BENDS / TV_BENDS by field kind
+    max_iter: int = 500  # Ipopt iteration limit per start
+    tol: float = 1e-9  # Ipopt tolerance (tighter than `collocation`)
+
+    @staticmethod
+    def from_options(options: dict) -> ReferenceConfig:
+        cfg = ReferenceConfig()
+        kinds = {f.name: type(getattr(cfg, f.name)) for f in fields(ReferenceConfig)}
+        for key, value in options.items():
+            if key not in kinds:
+                raise ValueError(f"option {key!r}: unknown (choose from {', '.join(kinds)})")
+            try:
+                if kinds[key] is tuple:
+                    value = tuple(float(v) for v in (value if isinstance(value, (list, tuple)) else [value]))
+                else:
+                    value = kinds[key](value)
+            except (TypeError, ValueError):
+                raise ValueError(f"option {key} = {value!r}: expected {kinds[key].__name__}") from None
+            setattr(cfg, key, value)
+        if cfg.N < 2 or cfg.N_fine < 2:
+            raise ValueError(f"options N = {cfg.N}, N_fine = {cfg.N_fine}: must be >= 2")
+        return cfg
+
+
+@register
+class Reference(Solver):
+    name = "reference"
+    handles = ("static", "time_varying")
+    requires = ("casadi", "skfmm")
+    description = "fine-grid fast marching seed + collocation polish (static: certified; tv: best-known)"
+
+    def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
+        super().__init__(problem, preset, options)
+        from baselines._nlp import Transcription
+
+        self.cfg = ReferenceConfig.from_options(self.options)
+        ipopt = {"max_iter": self.cfg.max_iter, "tol": self.cfg.tol}
+        self.coarse = Transcription(problem, self.cfg.N, ipopt)
+        self.coarse.warm_up()
+        self.fine = Transcription(problem, self.cfg.N_fine, ipopt)
+        self.fine.warm_up()
+
+    def config(self) -> dict:
+        return {"preset": self.preset, **asdict(self.cfg)}
+
+    def solve(self, problem: Problem) -> SolverOutput:
+        cpu = time.process_time()
+        try:
+            out = self._solve(problem)
+        except Exception as exc:  # noqa: BLE001 - never raise on a bad pair
+            out = SolverOutput.failed(f"reference error: {type(exc).__name__}: {exc}"[:300])
+        out.info["cpu_s"] = time.process_time() - cpu  # CPU seconds of this process (load-independent)
+        return out
+
+    def _solve(self, problem: Problem) -> SolverOutput:
+        import numpy as np
+
+        from baselines import _eikonal, _nlp
+
+        cfg, tv = self.cfg, problem.field.time_varying
+        tt = _eikonal.travel_time(problem, cfg.fmm_grid)
+        fmm_path, fmm_cost = _eikonal.trace_path(tt, problem), tt.at(problem.start)
+        bends = cfg.bends or (TV_BENDS if tv else STATIC_BENDS)
+        paths = [("fmm", fmm_path)] + _nlp.start_paths(self.coarse, problem, bends, 0, True)
+        _, attempts = _nlp.multistart(self.coarse, problem, paths)
+        iters = sum(a.result.iterations for a in attempts)
+        info = {"starts": _nlp.summary(attempts), "certified": not tv, "N": cfg.N, "N_fine": cfg.N_fine}
+        if not tv:
+            info["fmm_cost"] = fmm_cost
+        ok = sorted((a for a in attempts if a.result.success), key=lambda a: a.result.cost)
+        distinct = []  # one per local optimum: costs differing by more than 1e-7 relative
+        for a in ok:
+            if all(abs(a.result.cost - b.result.cost) > 1e-7 * abs(b.result.cost) for b in distinct):
+                distinct.append(a)
+        if not distinct:
+            last = next((a.result.trajectory for a in reversed(attempts) if a.result.trajectory is not None), None)
+            return SolverOutput("failed", _nlp.failure_message(attempts), last, iters, info)
+        polished = []  # (coarse attempt, fine result) for every converged polish
+        info["polish"] = []
+        for a in distinct[: max(1, cfg.polish)]:
+            guess = self.fine.guess_from_trajectory(a.result.trajectory)
+            res = self.fine.solve(problem.start, problem.goal, guess)
+            iters += res.iterations
+            info["polish"].append({"start": a.label, "cost_N": a.result.cost, "cost_fine": res.cost,
+                                   "converged": res.success})
+            if res.success:
+                polished.append((a, res))
+        if polished:
+            best, res = min(polished, key=lambda ar: ar[1].cost)
+            mesh = cfg.N_fine
+        else:  # no polish converged: the coarse optimum is still a valid (less accurate) answer
+            best, res, mesh = distinct[0], distinct[0].result, cfg.N
+        info.update(best_start=best.label, nlp_cost=res.cost, mesh=mesh, tf=res.trajectory.tf)
+        if not tv:
+            info["fmm_gap"] = float((fmm_cost - res.cost) / res.cost) if np.isfinite(fmm_cost) else None
+        kind = "certified (fast-marching seeded)" if not tv else "best-known (multi-start, not certified)"
+        msg = (f"{kind}: {best.label} polished on N = {mesh} (J_nlp = {res.cost:.8g}, "
+               f"tf = {res.trajectory.tf:.5g} s)")
+        return SolverOutput("ok", msg, res.trajectory, iters, info)

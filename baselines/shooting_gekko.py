@@ -1,0 +1,202 @@
+"""``shooting-gekko``: the paper's baseline, the reduced heading TPBVP solved with Gekko.
+
+Static fields only.  The boundary value problem is the paper's
+
+    x1' = v cos psi,  x2' = v sin psi,  psi' = v (cos psi dc/dx2 - sin psi dc/dx1) / (lam + c),
+
+with x(0) = start, x(tf) = goal, psi(0) and tf free.  Time is scaled to tau in [0, 1]
+with tf a Gekko FV (the usual free-final-time trick) and the cost J' = tf (lam + c)
+carried along.  Gekko minimizes the terminal miss |x(tf) - goal|^2 over psi(0)
+and tf (a solve counts as converged when the miss is below ``miss_tol``); the
+whole problem is solved by Gekko's local
+IPOPT (``GEKKO(remote=False)``: nothing leaves the machine) in simultaneous mode
+(IMODE 6) under several initial guesses for psi0; the least-cost converged path
+wins, as in the paper.  The threat is written once in :mod:`mintex.threat`, which
+evaluates it on Gekko variables.
+
+Guesses (``seeds``): ``sweep`` (default) takes psi0, tf and the whole initial
+profile from the heading sweep of :mod:`baselines._heading_ode`; ``uniform``
+spreads ``guesses`` headings around the start-goal direction over a straight-line
+profile (closest to the paper's description, less reliable).
+
+    python -m mintex.solve problem.json --solver shooting-gekko [--option guesses=4]
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from baselines._heading_ode import HeadingODE, heading_sweep, static_costates
+from mintex import threat
+from mintex.problem import Problem
+from mintex.solvers import Solver, register
+from mintex.trajectory import SolverOutput, Trajectory
+
+
+@dataclass
+class GekkoOptions:
+    guesses: int = 4  # initial guesses for psi0 (each one Gekko solve), cheapest sweep candidates first
+    seeds: str = "sweep"  # "sweep": guesses from the heading sweep; "uniform": headings around the goal direction
+    nodes: int = 61  # time points on tau in [0, 1]
+    collocation_nodes: int = 3  # Gekko NODES per interval (2 is first order: 1e-2 symmetry errors at 101 points)
+    per_guess_time: float = 20.0  # seconds Gekko may spend on one guess (its MAX_TIME)
+    max_iter: int = 500  # IPOPT iterations per guess
+    headings: int = 72  # heading sweep used for the seeds
+    spread: float = 1.0  # uniform seeds: +-spread rad around the start-goal direction
+    miss_tol: float = 1e-4  # converged only if Gekko's path ends this close to the goal [m]
+    disp: bool = False  # print Gekko's own solver output
+
+    @staticmethod
+    def parse(options: dict) -> GekkoOptions:
+        names = {f.name for f in fields(GekkoOptions)}
+        out = GekkoOptions()
+        for key, value in options.items():
+            if key not in names:
+                raise ValueError(f"unknown option {key!r} (known: {', '.join(sorted(names))})")
+            default = getattr(out, key)
+            if isinstance(default, bool):
+                value = value if isinstance(value, bool) else str(value).lower() in ("1", "true", "yes")
+            setattr(out, key, type(default)(value))
+        if out.seeds not in ("sweep", "uniform"):
+            raise ValueError(f"option seeds = {out.seeds!r}: choose sweep or uniform")
+        return out
+
+
+@register
+class ShootingGekko(Solver):
+    name = "shooting-gekko"
+    handles = ("static",)
+    requires = ("gekko", "casadi", "scipy")
+    description = "the paper's baseline: reduced heading TPBVP in Gekko (local IPOPT), multiple psi0 guesses"
+
+    @classmethod
+    def skip(cls, problem: Problem) -> str | None:
+        if problem.field.time_varying:
+            return ("shooting-gekko solves the paper's reduced heading ODE, which needs H = 0 along the path "
+                    "and so holds for static fields only; use shooting-scipy or collocation for time-varying "
+                    "fields")
+        return None
+
+    def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
+        super().__init__(problem, preset, options)
+        self.opt = GekkoOptions.parse(self.options)
+        self.ode = HeadingODE(problem)  # compiled once per field; only used for the seeds
+
+    def config(self) -> dict:
+        return {"preset": self.preset, **{f.name: getattr(self.opt, f.name) for f in fields(self.opt)}}
+
+    def _guesses(self, problem: Problem) -> list[tuple[float, float, np.ndarray | None]]:
+        """(psi0, tf, profile (n, 4) of x1, x2, psi, J or None) per guess."""
+        o, n = self.opt, self.opt.nodes
+        tau = np.linspace(0.0, 1.0, n)
+        base = float(np.arctan2(*(problem.xf - problem.x0)[::-1]))
+        if o.seeds == "uniform":
+            offs = np.linspace(-o.spread, o.spread, o.guesses) if o.guesses > 1 else np.zeros(1)
+            return [(base + d, problem.distance / problem.speed, None) for d in offs]
+        self.ode.problem = problem
+        cands = heading_sweep(self.ode, o.headings, max_candidates=o.guesses)
+        out = []
+        for psi0, tc in zip(cands.psi0, cands.t):
+            sol = self.ode.integrate(psi0, tc, 1e-8, t_eval=tau * tc)
+            if sol.success and sol.y.shape[1] == n:
+                out.append((float(psi0), float(tc), sol.y.T.copy()))
+        return out or [(base, problem.distance / problem.speed, None)]
+
+    def _solve_one(self, problem: Problem, psi0: float, tf0: float, prof):
+        """One Gekko solve: (status, message, trajectory, cost)."""
+        from gekko import GEKKO
+
+        o, n, v, lam, f = self.opt, self.opt.nodes, problem.speed, problem.lam, problem.field
+        tau = np.linspace(0.0, 1.0, n)
+        if prof is None:  # straight line at constant heading psi0
+            prof = np.column_stack([problem.x0[0] + tau * (problem.xf[0] - problem.x0[0]),
+                                    problem.x0[1] + tau * (problem.xf[1] - problem.x0[1]),
+                                    np.full(n, psi0), np.zeros(n)])
+        m = GEKKO(remote=False)
+        try:
+            m.time = tau
+            (a, b), (c, d) = problem.workspace
+            x1 = m.Var(value=prof[:, 0], lb=a, ub=b)
+            x2 = m.Var(value=prof[:, 1], lb=c, ub=d)
+            x1.value[0], x2.value[0] = problem.x0  # fixed initial state (Var's default fixed_initial)
+            psi = m.Var(value=prof[:, 2], fixed_initial=False)  # psi(0) is the unknown
+            cost = m.Var(value=prof[:, 3])
+            cost.value[0] = 0.0
+            tf = m.FV(value=tf0, lb=1e-3 * tf0, ub=20.0 * tf0)
+            tf.STATUS = 1
+            c0 = m.Intermediate(threat.value(f, x1, x2, 0.0))
+            g1, g2 = threat.gradient(f, x1, x2, 0.0)
+            c1, c2 = m.Intermediate(g1), m.Intermediate(g2)
+            m.Equation(x1.dt() == tf * v * m.cos(psi))
+            m.Equation(x2.dt() == tf * v * m.sin(psi))
+            m.Equation(psi.dt() == tf * v * (m.cos(psi) * c2 - m.sin(psi) * c1) / (lam + c0))
+            m.Equation(cost.dt() == tf * (lam + c0))
+            # Shooting: psi(0) and tf must put x(tf) on the goal.  (Hard terminal constraints
+            # leave IPOPT a square system it rejects, so the miss is minimized instead and
+            # checked against miss_tol below.)
+            last = np.zeros(n)
+            last[-1] = 1.0
+            final = m.Param(value=last)
+            m.Minimize(final * ((x1 - problem.xf[0]) ** 2 + (x2 - problem.xf[1]) ** 2))
+            m.options.IMODE = 6
+            m.options.SOLVER = 3
+            m.options.NODES = o.collocation_nodes
+            m.options.MAX_TIME = o.per_guess_time
+            m.options.MAX_ITER = o.max_iter
+            try:
+                m.solve(disp=o.disp)
+            except Exception as exc:  # noqa: BLE001 - Gekko reports non-convergence by raising
+                msg = " ".join(str(exc).split())[:300] or type(exc).__name__
+                return "failed", f"Gekko: {msg}", None, np.inf
+            if m.options.APPSTATUS != 1:
+                return "failed", f"Gekko: APPSTATUS = {m.options.APPSTATUS}", None, np.inf
+            t = tau * tf.value[0]
+            x = np.column_stack([list(x1.value), list(x2.value)])
+            miss = float(np.hypot(*(x[-1] - problem.xf)))
+            if miss > o.miss_tol:
+                return "failed", f"Gekko converged to a path ending {miss:.3g} m from the goal", None, np.inf
+            h = np.array(list(psi.value), dtype=float)
+            traj = Trajectory(t, x, h, static_costates(problem, x, h))
+            return "ok", "converged", traj, float(cost.value[-1])
+        finally:
+            path = getattr(m, "_path", None)
+            try:
+                m.cleanup()
+            except Exception:  # noqa: BLE001 - cleanup must never hide the result
+                pass
+            if path:
+                shutil.rmtree(path, ignore_errors=True)
+
+    def solve(self, problem: Problem) -> SolverOutput:
+        t0 = os.times()
+        out = self._solve(problem)
+        t1 = os.times()  # CPU of this process and of Gekko's apm children
+        out.info["cpu_s"] = sum(t1[:4]) - sum(t0[:4])
+        return out
+
+    def _solve(self, problem: Problem) -> SolverOutput:
+        if (why := self.skip(problem)) is not None:
+            return SolverOutput.failed(why)
+        guesses = self._guesses(problem)
+        best, log = None, []
+        for i, (psi0, tf0, prof) in enumerate(guesses):
+            t0 = time.perf_counter()
+            status, msg, traj, cost = self._solve_one(problem, psi0, tf0, prof)
+            log.append({"psi0": psi0, "tf0": tf0, "status": status, "message": msg, "cost": cost,
+                        "wall_s": time.perf_counter() - t0})
+            if status == "ok" and (best is None or cost < best[0]):
+                best = (cost, traj, i)
+        info = {"guesses": log, "n_converged": sum(g["status"] == "ok" for g in log)}
+        if best is None:
+            msgs = sorted({g["message"] for g in log})
+            return SolverOutput("failed", f"no guess converged ({len(log)} tried): {'; '.join(msgs)}"[:500],
+                                None, len(log), info)
+        cost, traj, i = best
+        info["cost"] = cost
+        return SolverOutput("ok", f"{info['n_converged']}/{len(log)} guesses converged; cheapest J = {cost:.6g} "
+                            f"(guess {i})", traj, len(log), info)

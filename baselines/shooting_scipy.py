@@ -1,0 +1,497 @@
+"""``shooting-scipy``: indirect shooting on the PMP conditions with scipy.
+
+Static fields use the paper's reduced heading ODE (see :mod:`baselines._heading_ode`):
+the unknowns are the initial heading psi0 and the final time tf, the residual is
+x(tf) - goal.  Time-varying fields use the full state/co-state system: the
+unknowns are p(0) and tf, the conditions x(tf) = goal and H(tf) = 0.
+
+One solve:
+
+1. sweep: fan out ``headings`` initial headings (time-varying: times each of
+   ``radii`` multiples of the H(0) = 0 co-state norm), integrate to ``horizon``
+   straight-line travel times and keep the wavefront crossings of the goal
+   (bisected, static) and the close approaches to it;
+2. static only: multiple shooting (``segments`` arcs) seeded by a Dijkstra path on a
+   grid of the workspace, solved with ``least_squares``; it reaches the extremals
+   whose endpoint is too sensitive to psi0 for the sweep;
+3. refine all sweep candidates together by damped Newton (finite-difference Jacobian
+   columns for the initial unknowns, the exact time derivative for tf);
+4. polish the cheapest distinct extremals with ``scipy.optimize.least_squares``
+   at tight tolerances (``rtol``) and return the cheapest converged one, with
+   its co-states.
+
+Extremals that leave the workspace are dropped (``stay_in_workspace``), because
+the box is part of the problem.  Run it with::
+
+    python -m mintex.solve problem.json --solver shooting-scipy [--option headings=36]
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from baselines._heading_ode import (
+    BatchFunction,
+    Candidates,
+    GraphSeed,
+    HeadingODE,
+    close_approaches,
+    compile_costate_rhs,
+    heading_sweep,
+    static_costates,
+)
+from mintex import threat
+from mintex.problem import Problem
+from mintex.solvers import Solver, register
+from mintex.trajectory import SolverOutput, Trajectory
+
+
+@dataclass
+class ShootingOptions:
+    headings: int = 72  # initial headings of the sweep (5 degree spacing finds every branch on the paper field)
+    horizon: float = 3.0  # sweep length in straight-line travel times (detours are rarely 3x longer)
+    sweep_depth: int = 8  # bisection levels of the sweep's wavefront crossings
+    near: float = 0.35  # close approach = within this fraction of the start-goal distance
+    max_candidates: int = 8  # candidates refined per solve, cheapest crossings first
+    max_iter: int = 40  # damped Newton steps per candidate
+    tol: float = 1e-6  # converged: polished terminal miss [m] (and scaled |H(tf)|) below this
+    rtol: float = 1e-10  # integration tolerance of the polish and the returned trajectory
+    newton_tol: float = 1e-4  # residual at which the batched Newton hands a candidate to the polish
+    newton_rtol: float = 1e-7  # integration tolerance of the batched Newton
+    polish: int = 3  # cheapest distinct extremals polished (those within 1% of the best polished)
+    polish_iter: int = 20  # least_squares evaluations per polish
+    n_out: int = 501  # samples of the returned trajectory
+    stay_in_workspace: bool = True  # drop extremals that leave the workspace box
+    graph_grid: int = 81  # static: grid of the Dijkstra seed that centres a dense local fan (0 = off)
+    fan_rays: int = 0  # rays of a dense local fan around the grid path's heading (0 = off: multiple shooting wins)
+    fan_width: float = 0.25  # its half-width [rad]
+    segments: int = 4  # static: arcs of the graph-seeded multiple shooting (0 = off)
+    ms_iter: int = 60  # least_squares evaluations of the multiple shooting
+    fan_depth: int = 16  # bisection levels in that fan (2^-16 of its ray spacing)
+    fan_max_rays: int = 32  # new rays per bisection level in that fan
+    radii: tuple = (0.7, 1.0, 1.4)  # time-varying: multiples of (lam + c(x0, 0))/v swept for |p(0)|
+
+    @staticmethod
+    def parse(options: dict) -> ShootingOptions:
+        names = {f.name: f for f in fields(ShootingOptions)}
+        out = ShootingOptions()
+        for key, value in options.items():
+            if key not in names:
+                raise ValueError(f"unknown option {key!r} (known: {', '.join(names)})")
+            default = getattr(out, key)
+            if isinstance(default, tuple):
+                value = tuple(float(v) for v in (value if isinstance(value, (list, tuple)) else [value]))
+            elif isinstance(default, bool):
+                value = value if isinstance(value, bool) else str(value).lower() in ("1", "true", "yes")
+            else:
+                value = type(default)(value)
+            setattr(out, key, value)
+        return out
+
+
+def _wrap(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def _newton(evaluate, z, max_iter: int, tol: float, step_limit, patience: int = 4):
+    """Damped Newton on a batch of square systems.  evaluate(z (N,k)) -> (r (N,k), jac (N,k,k));
+    a candidate whose residual has not halved in ``patience`` steps is abandoned.
+    Returns (z, r, converged (N,), steps taken)."""
+    n = z.shape[0]
+    r = np.full(z.shape, np.nan)
+    conv = np.zeros(n, dtype=bool)
+    alive = np.ones(n, dtype=bool)
+    best = np.full(n, np.inf)
+    stale = np.zeros(n, dtype=int)
+    iters = 0
+    for it in range(max_iter + 1):
+        idx = np.nonzero(alive & ~conv)[0]
+        if idx.size == 0:
+            break
+        ri, ji = evaluate(z[idx])
+        r[idx] = ri
+        ok = np.isfinite(ri).all(axis=1) & np.isfinite(ji).all(axis=(1, 2)) & (z[idx, -1] > 0)
+        size = np.where(ok, np.abs(np.nan_to_num(ri, nan=np.inf)).max(axis=1), np.inf)
+        improved = size < 0.5 * best[idx]
+        stale[idx] = np.where(improved, 0, stale[idx] + 1)
+        best[idx] = np.minimum(best[idx], size)
+        ok &= stale[idx] < patience
+        alive[idx[~ok]] = False
+        done = ok & (size < tol)
+        conv[idx[done]] = True
+        step_idx = ok & ~done
+        if it == max_iter or not step_idx.any():
+            break
+        iters += 1
+        sel = idx[step_idx]
+        jac, res = ji[step_idx], ri[step_idx]
+        dz = np.zeros_like(res)
+        good = np.abs(np.linalg.det(jac)) > 1e-300
+        if good.any():
+            dz[good] = -np.linalg.solve(jac[good], res[good][..., None])[..., 0]
+        alive[sel[~good]] = False
+        factor = np.minimum(1.0, np.min(step_limit(z[sel]) / np.maximum(np.abs(dz), 1e-300), axis=1))
+        z[sel] = z[sel] + factor[:, None] * dz
+    return z, r, conv, iters
+
+
+class _StaticShooting:
+    """psi0, tf shooting on the reduced heading ODE."""
+
+    def __init__(self, problem: Problem, opt: ShootingOptions):
+        self.problem, self.opt = problem, opt
+        self.ode = HeadingODE(problem)
+        self.graph = GraphSeed(problem, opt.graph_grid) if opt.graph_grid > 1 else None
+
+    def candidates(self, problem: Problem) -> Candidates:
+        o, ode = self.opt, self.ode
+        ode.problem = problem
+        full = heading_sweep(ode, o.headings, o.horizon, 1e-6, o.near, o.max_candidates, depth=o.sweep_depth)
+        if self.graph is None or o.fan_rays < 2:
+            return full
+        centre = self.graph.heading(problem.x0, problem.xf)
+        local = heading_sweep(ode, o.fan_rays, o.horizon, 1e-6, o.near, o.max_candidates,
+                              depth=o.fan_depth, max_rays=o.fan_max_rays, fan=(centre, o.fan_width))
+        k = min(local.psi0.size, max(1, o.max_candidates // 2))  # half the slots to the graph-guided fan
+        rest = o.max_candidates - k
+        return Candidates(*(np.concatenate([getattr(local, f)[:k], getattr(full, f)[:rest]])
+                            for f in ("psi0", "t", "miss")))
+
+    def endpoint(self, problem, z, rtol, h=1e-6):
+        """Residuals and Jacobians for z = (psi0, tf) rows; aux = cost J(tf)."""
+        n, v = z.shape[0], problem.speed
+        self.ode.problem = problem
+        tu, inv = np.unique(z[:, 1], return_inverse=True)
+        sol = self.ode.integrate(np.concatenate([z[:, 0], z[:, 0] + h]), tu[-1], rtol, t_eval=tu)
+        if not sol.success or sol.y.shape[1] != tu.size:
+            return np.full((n, 2), np.nan), np.full((n, 2, 2), np.nan), np.full(n, np.nan)
+        y = sol.y[:, inv].reshape(4, 2 * n, n)
+        ar = np.arange(n)
+        base, pert = y[:, ar, ar], y[:, n + ar, ar]  # (4, n)
+        r = (base[:2] - problem.xf[:, None]).T
+        jac = np.empty((n, 2, 2))
+        jac[:, :, 0] = ((pert[:2] - base[:2]) / h).T
+        jac[:, 0, 1] = v * np.cos(base[2])
+        jac[:, 1, 1] = v * np.sin(base[2])
+        return r, jac, base[3]
+
+    def start(self, cands: Candidates):
+        return np.column_stack([cands.psi0, cands.t])
+
+    def multiple_shooting(self, problem: Problem):
+        """Multiple shooting seeded by the grid's least-cost path: ``segments`` arcs of equal
+        duration tf/K from nodes (x_j, psi_j); unknowns psi_0, (x_j, psi_j) for j >= 1 and tf;
+        conditions: each arc ends on the next node (position and heading) and the last on the
+        goal.  Splitting the path tames the sensitivity of x(tf) to psi0 (often 1e3-1e4 m/rad
+        on the paper field) that defeats single shooting.  Returns (psi0, tf) or None."""
+        from scipy.optimize import least_squares
+
+        o, K = self.opt, self.opt.segments
+        if self.graph is None or K < 2:
+            return None
+        self.ode.problem = problem
+        path = self.graph.path(problem.x0, problem.xf)
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+        s = np.linspace(0.0, arc[-1], 4 * K + 1)
+        pts = np.column_stack([np.interp(s, arc, path[:, i]) for i in range(2)])
+        head = np.arctan2(*np.gradient(pts, axis=0).T[::-1])
+        nodes, heads = pts[::4][:K], np.unwrap(head[::4][:K])
+        z0 = np.concatenate([[heads[0]], np.column_stack([nodes[1:], heads[1:]]).ravel(),
+                             [arc[-1] / problem.speed]])
+        x0, goal = problem.x0, problem.xf
+
+        def unpack(z):
+            y0 = np.empty((4, K))
+            y0[:2, 0], y0[2, 0] = x0, z[0]
+            rest = z[1:-1].reshape(K - 1, 3)
+            y0[:2, 1:], y0[2, 1:] = rest[:, :2].T, rest[:, 2]
+            y0[3] = 0.0
+            return y0, z[-1]
+
+        n, h = z0.size, 1e-7
+
+        def resid(y0, end):
+            r = [end[:2, :-1] - y0[:2, 1:], _wrap(end[2, :-1] - y0[2, 1:])[None, :]]
+            return np.concatenate([np.vstack(r).T.ravel(), end[:2, -1] - goal])
+
+        cache: dict = {}
+
+        def evaluate(z):
+            """Residual and Jacobian together: the base arcs and one perturbed copy per
+            unknown but tf go in one stacked integration; d/dtf of an arc's end is f(end)/K."""
+            key = tuple(z)
+            if key in cache:
+                return cache[key]
+            y0, tf = unpack(z)
+            if not tf > 0:
+                return np.full(n, 1e3), np.eye(n)
+            ys = [y0] + [unpack(z + h * np.eye(n)[l])[0] for l in range(n - 1)]
+            sol = self.ode.integrate_from(np.concatenate(ys, axis=1), tf / K, o.newton_rtol)
+            if not sol.success:
+                return np.full(n, 1e3), np.eye(n)
+            ends = sol.y[:, -1].reshape(4, n, K)  # (state, copy, arc)
+            r = resid(y0, ends[:, 0])
+            jac = np.empty((n, n))
+            for l in range(n - 1):
+                jac[:, l] = (resid(ys[l + 1], ends[:, l + 1]) - r) / h
+            dend = self.ode.rhs(0.0, ends[:, 0].ravel()).reshape(4, K) / K
+            jac[:, -1] = resid(y0, ends[:, 0] + dend) - r
+            cache.clear()
+            cache[key] = (r, jac)
+            return r, jac
+
+        try:
+            ls = least_squares(lambda z: evaluate(z)[0], z0, jac=lambda z: evaluate(z)[1], method="lm",
+                               max_nfev=o.ms_iter, xtol=1e-12, ftol=1e-12)
+        except Exception:  # noqa: BLE001 - a failed seed is just no candidate
+            return None
+        if not np.all(np.isfinite(ls.fun)) or np.abs(ls.fun).max() > o.newton_tol:
+            return None
+        return np.array([ls.x[0], ls.x[-1]])
+
+    def step_limit(self, z):
+        return np.column_stack([np.full(len(z), 0.3), 0.5 * z[:, 1]])
+
+    def same(self, a, b):
+        return abs(_wrap(a[0] - b[0])) < 1e-5 and abs(a[1] - b[1]) < 1e-5 * max(1.0, a[1])
+
+    def paths(self, problem, z, rtol, n=201):
+        """[(x samples (n, 2), cost)] of the extremals z (one stacked integration)."""
+        self.ode.problem = problem
+        sol = self.ode.integrate(z[:, 0], z[:, 1].max(), rtol, dense=True)
+        k = len(z)
+        out = []
+        for j, tf in enumerate(z[:, 1]):
+            y = sol.sol(np.linspace(0.0, tf, n)).reshape(4, k, n)[:, j]
+            out.append((y[:2].T, float(y[3, -1])))
+        return out
+
+    def trajectory(self, problem, z, rtol, n_out) -> tuple[Trajectory, float]:
+        t = np.linspace(0.0, z[1], n_out)
+        self.ode.problem = problem
+        sol = self.ode.integrate(z[0], z[1], rtol, t_eval=t)
+        x, psi, cost = sol.y[:2].T, sol.y[2], float(sol.y[3, -1])
+        return Trajectory(sol.t, x, psi, static_costates(problem, x, psi)), cost
+
+
+class _CostateShooting:
+    """p(0), tf shooting on the full state/co-state system (time-varying fields)."""
+
+    def __init__(self, problem: Problem, opt: ShootingOptions):
+        self.problem, self.opt = problem, opt
+        self._f = BatchFunction(compile_costate_rhs(problem))
+
+    def _r0(self, problem):
+        c0 = float(threat.value(problem.field, problem.x0[0], problem.x0[1], 0.0))
+        return (problem.lam + c0) / problem.speed
+
+    def integrate(self, problem, p0, t_end, rtol, t_eval=None, dense=False):
+        from scipy.integrate import solve_ivp
+
+        p0 = np.atleast_2d(p0)
+        m = p0.shape[0]
+        y0 = np.concatenate([np.full(m, problem.x0[0]), np.full(m, problem.x0[1]), p0[:, 0], p0[:, 1],
+                             np.zeros(m)])
+        f = self._f
+
+        z = np.empty((m, 6))
+
+        def rhs(t, y):
+            z[:, 0] = t
+            z[:, 1:] = y.reshape(5, m).T
+            return f(z).T.ravel()
+
+        return solve_ivp(rhs, (0.0, float(t_end)), y0, method="DOP853", rtol=rtol, atol=rtol,
+                         t_eval=t_eval, dense_output=dense)
+
+    def candidates(self, problem: Problem) -> Candidates:
+        o = self.opt
+        a = np.linspace(-np.pi, np.pi, o.headings, endpoint=False) + np.arctan2(*(problem.xf - problem.x0)[::-1])
+        r0 = self._r0(problem)
+        t_end = o.horizon * problem.distance / problem.speed
+        tg = np.linspace(0.0, t_end, 600)
+        radii = np.array(o.radii, float) * r0
+        aa, rr = np.meshgrid(a, radii)  # (R, A)
+        p0 = -np.column_stack([(rr * np.cos(aa)).ravel(), (rr * np.sin(aa)).ravel()])
+        sol = self.integrate(problem, p0, t_end, 1e-6, t_eval=tg)
+        if not sol.success:
+            return Candidates(np.empty(0), np.empty(0), np.empty(0), np.empty(0))
+        y = sol.y.reshape(5, len(radii), len(a), -1)
+        parts = [close_approaches(sol.t, y[0, i], y[1, i], problem.xf, a, o.near * problem.distance,
+                                  o.max_candidates, extra=np.full(len(a), radii[i])) for i in range(len(radii))]
+        miss = np.concatenate([c.miss for c in parts])
+        order = np.argsort(miss, kind="stable")[:o.max_candidates]
+        cat = [np.concatenate([getattr(c, k) for c in parts])[order] for k in ("psi0", "t", "miss", "extra")]
+        return Candidates(*cat)
+
+    def _h_scale(self, problem):
+        return problem.distance / (problem.speed * self._r0(problem))
+
+    def endpoint(self, problem, z, rtol, h=1e-6):
+        """Residuals (x(tf) - goal, H(tf) scaled to metres) for z = (p1(0), p2(0), tf)."""
+        n, v, f = z.shape[0], problem.speed, problem.field
+        p0 = z[:, :2]
+        hs = h * np.maximum(np.linalg.norm(p0, axis=1), 1e-3)
+        stack = np.concatenate([p0, p0 + np.column_stack([hs, 0 * hs]), p0 + np.column_stack([0 * hs, hs])])
+        tf = z[:, 2]
+        tu, inv = np.unique(tf, return_inverse=True)
+        sol = self.integrate(problem, stack, tu[-1], rtol, t_eval=tu)
+        if not sol.success or sol.y.shape[1] != tu.size:
+            return np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan), np.full(n, np.nan)
+        y = sol.y[:, inv].reshape(5, 3 * n, n)
+        ar = np.arange(n)
+        sc = self._h_scale(problem)
+
+        def resid(s):  # (5, n) states at tf -> (n, 3)
+            c = threat.value(f, s[0], s[1], tf)
+            ham = problem.lam + c - v * np.hypot(s[2], s[3])
+            return np.column_stack([s[0] - problem.xf[0], s[1] - problem.xf[1], sc * ham])
+
+        base = y[:, ar, ar]
+        r = resid(base)
+        jac = np.empty((n, 3, 3))
+        jac[:, :, 0] = (resid(y[:, n + ar, ar]) - r) / hs[:, None]
+        jac[:, :, 1] = (resid(y[:, 2 * n + ar, ar]) - r) / hs[:, None]
+        norm = np.hypot(base[2], base[3])
+        jac[:, 0, 2] = -v * base[2] / norm
+        jac[:, 1, 2] = -v * base[3] / norm
+        jac[:, 2, 2] = sc * threat.time_derivative(f, base[0], base[1], tf)
+        return r, jac, base[4]
+
+    def start(self, cands: Candidates):
+        return np.column_stack([-cands.extra * np.cos(cands.psi0), -cands.extra * np.sin(cands.psi0), cands.t])
+
+    def step_limit(self, z):
+        pn = np.linalg.norm(z[:, :2], axis=1)
+        return np.column_stack([0.3 * pn, 0.3 * pn, 0.5 * z[:, 2]])
+
+    def same(self, a, b):
+        return np.linalg.norm(a[:2] - b[:2]) < 1e-5 * max(1.0, np.linalg.norm(a[:2])) and \
+            abs(a[2] - b[2]) < 1e-5 * max(1.0, a[2])
+
+    def paths(self, problem, z, rtol, n=201):
+        """[(x samples (n, 2), cost)] of the extremals z (one stacked integration)."""
+        sol = self.integrate(problem, z[:, :2], z[:, 2].max(), rtol, dense=True)
+        k = len(z)
+        out = []
+        for j, tf in enumerate(z[:, 2]):
+            y = sol.sol(np.linspace(0.0, tf, n)).reshape(5, k, n)[:, j]
+            out.append((y[:2].T, float(y[4, -1])))
+        return out
+
+    def trajectory(self, problem, z, rtol, n_out) -> tuple[Trajectory, float]:
+        t = np.linspace(0.0, z[2], n_out)
+        sol = self.integrate(problem, z[:2], z[2], rtol, t_eval=t)
+        x, p = sol.y[:2].T, sol.y[2:4].T
+        return Trajectory(sol.t, x, np.arctan2(-p[:, 1], -p[:, 0]), p), float(sol.y[4, -1])
+
+
+@register
+class ShootingScipy(Solver):
+    name = "shooting-scipy"
+    handles = ("static", "time_varying")
+    requires = ("scipy", "casadi")
+    description = "indirect PMP shooting: heading sweep + graph-seeded multiple shooting, Newton, least_squares"
+
+    def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
+        super().__init__(problem, preset, options)
+        self.opt = ShootingOptions.parse(self.options)
+        kind = _CostateShooting if problem.field.time_varying else _StaticShooting
+        self.method = kind(problem, self.opt)  # compiles the field's right-hand side once
+
+    def config(self) -> dict:
+        return {"preset": self.preset, **{f.name: getattr(self.opt, f.name) for f in fields(self.opt)}}
+
+    def _inside(self, problem, x) -> bool:
+        (a, b), (c, d) = problem.workspace
+        eps = 1e-6
+        return bool(np.all((x[:, 0] >= a - eps) & (x[:, 0] <= b + eps)
+                           & (x[:, 1] >= c - eps) & (x[:, 1] <= d + eps)))
+
+    def solve(self, problem: Problem) -> SolverOutput:
+        cpu0 = time.process_time()
+        out = self._solve(problem)
+        out.info["cpu_s"] = time.process_time() - cpu0
+        return out
+
+    def _solve(self, problem: Problem) -> SolverOutput:
+        from scipy.optimize import least_squares
+
+        o, m = self.opt, self.method
+        cands = m.candidates(problem)
+        if cands.psi0.size == 0:
+            return SolverOutput.failed(f"heading sweep found no close approach to the goal within {o.near:g} x "
+                                       f"distance over {o.horizon:g} travel times", n_candidates=0)
+        z, r, conv, iters = _newton(lambda zz: m.endpoint(problem, zz, o.newton_rtol)[:2], m.start(cands),
+                                    o.max_iter, o.newton_tol, m.step_limit)
+        seeds = list(z[conv])
+        zm = m.multiple_shooting(problem) if hasattr(m, "multiple_shooting") else None
+        if zm is not None:
+            seeds.insert(0, zm)
+        distinct: list[np.ndarray] = []
+        for zi in seeds:
+            if not any(m.same(zi, d) for d in distinct):
+                distinct.append(zi.copy())
+        info = {"n_candidates": int(cands.psi0.size), "n_converged": int(conv.sum()),
+                "multiple_shooting": zm is not None,
+                "n_extremals": len(distinct)}
+        if not distinct:
+            best = np.nanmin(np.abs(r).max(axis=1)) if np.isfinite(r).any() else float("nan")
+            return SolverOutput("failed", f"no shooting candidate converged after {iters} Newton step(s) "
+                                f"(best residual {best:.3g})", None, iters, info)
+        # Coarse costs of the distinct extremals (one stacked integration); drop those leaving the box.
+        coarse = m.paths(problem, np.array(distinct), o.newton_rtol)
+        ranked = [(cost, zi) for zi, (x, cost) in zip(distinct, coarse)
+                  if not o.stay_in_workspace or self._inside(problem, x)]
+        info["n_outside_workspace"] = len(distinct) - len(ranked)
+        if not ranked:
+            return SolverOutput("failed", f"all {len(distinct)} converged extremal(s) leave the workspace",
+                                None, iters, info)
+        ranked.sort(key=lambda cz: cz[0])
+        best, fails = None, []
+        for cost0, zi in ranked[:max(1, o.polish)]:
+            if best is not None and cost0 > best[0] * (1 + 1e-2):
+                break  # far dearer than a polished extremal: polishing cannot make it the cheapest
+            zp, res, why = self._polish(problem, zi, least_squares)
+            if res > o.tol:
+                fails.append(why)
+                continue
+            traj, cost = m.trajectory(problem, zp, o.rtol, o.n_out)
+            if o.stay_in_workspace and not self._inside(problem, traj.x):
+                fails.append("polished extremal leaves the workspace")
+                continue
+            if best is None or cost < best[0]:
+                best = (cost, traj, res)
+        if best is None:
+            return SolverOutput("failed", f"polish failed on every converged extremal: {'; '.join(fails)}",
+                                None, iters, info)
+        cost, traj, res = best
+        info.update(cost=cost, residual=res)
+        return SolverOutput("ok", f"{len(ranked)} extremal(s) in the workspace; cheapest J = {cost:.6g} "
+                            f"(residual {res:.1e})", traj, iters, info)
+
+    def _polish(self, problem, z0, least_squares):
+        """least_squares at the tight tolerance from a Newton-converged z0: (z, residual, why)."""
+        m, o = self.method, self.opt
+        cache: dict = {}
+
+        def ev(zz):
+            key = tuple(zz)
+            if key not in cache:
+                if zz[-1] <= 0:
+                    cache[key] = (np.full(zz.size, 1e6), np.eye(zz.size))
+                else:
+                    rr, jj, _ = m.endpoint(problem, np.atleast_2d(np.array(zz, float)), o.rtol, h=1e-7)
+                    cache[key] = (rr[0], jj[0])
+            return cache[key]
+
+        try:
+            ls = least_squares(lambda zz: ev(zz)[0], z0, jac=lambda zz: ev(zz)[1], method="lm",
+                               xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=o.polish_iter)
+        except Exception as exc:  # noqa: BLE001 - a broken polish is a failed extremal, not a crash
+            return z0, float("inf"), f"least_squares raised {type(exc).__name__}: {exc}"
+        res = float(np.abs(ls.fun).max()) if np.all(np.isfinite(ls.fun)) else float("inf")
+        return ls.x, res, f"least_squares stopped at residual {res:.2g} ({ls.message})"

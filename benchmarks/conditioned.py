@@ -1,0 +1,232 @@
+"""Benchmark the conditioned PINNs (pinn-x0, pinn-pair): one training, many queries.
+
+    python benchmarks/conditioned.py --trials 50 [--field paper-static] [--solvers pinn-x0,pinn-pair]
+        [--preset fast] [--seed 0] [--reference NAME] [--timeout 120] [--json OUT.json]
+        [--reference-cache FILE] [--checkpoint-dir DIR]
+
+For each conditioned solver: build it (= train; timed), draw ``--trials`` held-out
+queries with :func:`mintex.pairs.sample_pairs` (pinn-x0: the starts of the
+drawn pairs that lie >= 10 m from the field's fixed goal, the paper's (10, 8);
+pinn-pair: the pairs themselves), answer them all in ONE batched forward pass
+and also one at a time, and solve the same queries with the per-pair reference
+solver (``reference`` when available, else ``collocation``; run in a killable
+child process, ``--timeout`` per solve).  Every trajectory is scored by
+:func:`mintex.evaluate.evaluate`.  Printed per solver:
+
+- training time; batched and single-query time per trajectory; throughput of a
+  batch of 1,000 queries (trajectories per second, best of 3);
+- delta = (J - J_ref) / J_ref over the queries the reference solved feasibly
+  (min / p10 / median / mean / p90 / max, fraction <= 0.05);
+- the replayed terminal miss (median / p90 / max, fraction <= 0.05 m);
+- break-even number of queries = training time / (reference time per pair - query time).
+
+Reference results can be cached (``--reference-cache``) so a rerun does not solve them again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from mintex import solvers  # noqa: E402
+from mintex.evaluate import evaluate, score  # noqa: E402
+from mintex.io import atomic_write_json, machine_info  # noqa: E402
+from mintex.pairs import sample_pairs  # noqa: E402
+from mintex.presets import paper_problem  # noqa: E402
+
+X0_MIN_SEPARATION = 10.0  # metres between a pinn-x0 query start and the fixed goal (as sample_pairs uses)
+THROUGHPUT_BATCH = 1000
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--trials", type=int, default=50, help="held-out queries per solver")
+    ap.add_argument("--field", default="paper-static", help="field preset")
+    ap.add_argument("--solvers", default="pinn-x0,pinn-pair", help="comma-separated: pinn-x0, pinn-pair")
+    ap.add_argument("--preset", default="fast", help="training preset (fast|smoke)")
+    ap.add_argument("--seed", type=int, default=0, help="training seed")
+    ap.add_argument("--pair-seed", type=int, default=2024, help="seed of the held-out queries")
+    ap.add_argument("--reference", default="", help="per-pair solver to compare with (default: reference, "
+                                                    "else collocation)")
+    ap.add_argument("--timeout", type=float, default=120.0, help="seconds per reference solve")
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    ap.add_argument("--reference-cache", default="", help="JSON cache of reference results")
+    ap.add_argument("--checkpoint-dir", default="", help="save the trained checkpoints here")
+    ap.add_argument("--json", default="", help="write all numbers to this JSON file")
+    return ap.parse_args(argv)
+
+
+def pick_reference(name: str) -> str:
+    avail = solvers.available()
+    if name:
+        if name not in avail:
+            raise SystemExit(f"--reference {name}: not available (available: {', '.join(avail)})")
+        return name
+    for cand in ("reference", "collocation"):
+        if cand in avail:
+            return cand
+    raise SystemExit("no per-pair reference solver available (need reference or collocation)")
+
+
+def queries(kind: str, base, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    if kind == "pinn-pair":
+        pairs = sample_pairs(base.workspace, n, seed=seed)
+        return pairs[:, 0], pairs[:, 1]
+    pool = sample_pairs(base.workspace, 20 * n, seed=seed)[:, 0]
+    starts = pool[np.hypot(*(pool - base.xf).T) >= X0_MIN_SEPARATION][:n]
+    return starts, np.broadcast_to(base.xf, starts.shape).copy()
+
+
+def reference_results(name, base, starts, goals, timeout, cache_path) -> list[dict]:
+    """(cost, feasible, wall_s) per query from the per-pair solver (cached by endpoints)."""
+    from mintex.isolation import SolverWorker
+
+    cache = {}
+    if cache_path and Path(cache_path).is_file():
+        cache = json.loads(Path(cache_path).read_text())
+    field_key = hashlib.sha1(json.dumps(base.field.to_json(), sort_keys=True).encode()).hexdigest()[:10]
+    out, worker = [], None
+    try:
+        for k, (s, g) in enumerate(zip(starts, goals)):
+            key = f"{name}|{field_key}|{s[0]:.9g},{s[1]:.9g}|{g[0]:.9g},{g[1]:.9g}"
+            if key not in cache:
+                prob = base.with_endpoints(s, g)
+                if worker is None:
+                    worker = SolverWorker(name, prob, None, {}, build_timeout=max(timeout, 300))
+                    worker.start()
+                res, wall = worker.solve(prob, timeout)
+                ev = score(prob, res)
+                cache[key] = {"cost": ev.cost, "feasible": ev.feasible, "wall_s": wall, "status": res.status}
+                print(f"  {name} {k + 1}/{len(starts)}: J = {ev.cost:.5g} ({res.status}, {wall:.1f} s)",
+                      flush=True)
+                if cache_path:
+                    atomic_write_json(cache_path, cache)
+            out.append(cache[key])
+    finally:
+        if worker is not None:
+            worker.close()
+    return out
+
+
+def quantiles(a) -> dict:
+    a = np.asarray(a, float)
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        return {"n": 0}
+    q = np.quantile(a, [0.0, 0.1, 0.5, 0.9, 1.0])
+    return {"n": int(a.size), "min": q[0], "p10": q[1], "median": q[2], "mean": float(a.mean()),
+            "p90": q[3], "max": q[4]}
+
+
+def fmt(d: dict, keys=("min", "p10", "median", "mean", "p90", "max"), spec=".4f") -> str:
+    return "  ".join(f"{k} {d[k]:{spec}}" for k in keys if k in d)
+
+
+def bench_one(name, args, base, ref_name) -> dict:
+    import torch
+
+    cls = solvers.get(name)
+    print(f"\n== {name} on {args.field} (preset {args.preset}, seed {args.seed}) ==", flush=True)
+    t0 = time.perf_counter()
+    solver = cls(base, args.preset, {"seed": args.seed})
+    train_s = time.perf_counter() - t0
+    print(f"training: {train_s:.1f} s ({solver.cfg.epochs} Adam steps, batch {solver.cfg.batch} x "
+          f"{solver.cfg.n_tau} tau, device {next(iter(solver.models.values()))[1]['device']})", flush=True)
+    if args.checkpoint_dir:
+        solver.save(Path(args.checkpoint_dir) / f"{name}-{args.field.replace(':', '_')}.pt")
+    starts, goals = queries(name, base, args.trials, args.pair_seed)
+
+    t0 = time.perf_counter()
+    trajs = solver.solve_batch(starts, goals)
+    batch_s = time.perf_counter() - t0
+    single = []
+    for s, g in zip(starts, goals):
+        t0 = time.perf_counter()
+        solver.solve(base.with_endpoints(s, g))
+        single.append(time.perf_counter() - t0)
+    rng = np.random.default_rng(1)
+    (a, b), (c, d) = base.workspace
+    many = rng.uniform([a, c], [b, d], (THROUGHPUT_BATCH, 2))
+    many_goals = (rng.uniform([a, c], [b, d], (THROUGHPUT_BATCH, 2)) if name == "pinn-pair"
+                  else np.broadcast_to(base.xf, many.shape))
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        solver.solve_batch(many, many_goals)
+        best = min(best, time.perf_counter() - t0)
+    throughput = THROUGHPUT_BATCH / best
+
+    evs = [evaluate(base.with_endpoints(s, g), tr) for s, g, tr in zip(starts, goals, trajs)]
+    cost = np.array([e.cost for e in evs])
+    miss = np.array([e.terminal_miss for e in evs])
+    (a, b), (c, d) = base.workspace
+    lo, hi = np.array([a, c]), np.array([b, d])
+    outside = np.array([float(np.max(np.maximum(tr.x - hi, lo - tr.x).clip(0))) for tr in trajs])
+    print(f"reference: {ref_name} on {len(starts)} queries (timeout {args.timeout:g} s)", flush=True)
+    refs = reference_results(ref_name, base, starts, goals, args.timeout, args.reference_cache)
+    ref_cost = np.array([r["cost"] if r["feasible"] else np.nan for r in refs])
+    ref_wall = np.array([r["wall_s"] for r in refs])
+    delta = (cost - ref_cost) / ref_cost
+    query_s = batch_s / len(starts)
+    ref_med = float(np.median(ref_wall))
+    gain = ref_med - query_s
+    breakeven = train_s / gain if gain > 0 else float("inf")
+    res = {
+        "solver": name, "field": args.field, "preset": args.preset, "seed": args.seed, "trials": len(starts),
+        "config": solver.config(), "train_time_s": train_s, "batch_query_s_per_traj": query_s,
+        "single_query_s_median": float(np.median(single)), "throughput_traj_per_s": throughput,
+        "reference": ref_name, "reference_solved": int(np.isfinite(ref_cost).sum()),
+        "reference_time_s_median": ref_med, "delta": quantiles(delta),
+        "delta_le_0.05": float(np.nanmean(delta[np.isfinite(delta)] <= 0.05)) if np.isfinite(delta).any()
+        else float("nan"),
+        "miss": quantiles(miss), "miss_le_0.05": float(np.mean(miss <= 0.05)),
+        "outside_workspace_m": quantiles(outside), "breakeven_queries": breakeven,
+        "torch_threads": torch.get_num_threads(),
+        "per_query": [{"start": list(s), "goal": list(g), "cost": float(j), "ref_cost": float(r),
+                       "miss": float(m)} for s, g, j, r, m in zip(starts, goals, cost, ref_cost, miss)],
+    }
+    print(f"training time            {train_s:.1f} s")
+    print(f"query time (batched)     {1e3 * query_s:.3f} ms/trajectory; single query median "
+          f"{1e3 * res['single_query_s_median']:.2f} ms")
+    print(f"throughput (batch {THROUGHPUT_BATCH}) {throughput:.0f} trajectories/s  (target >= 1000)")
+    print(f"delta vs {ref_name} ({res['reference_solved']}/{len(starts)} solved): {fmt(res['delta'])}; "
+          f"share <= 0.05: {res['delta_le_0.05']:.2f}  (aim: median <= 0.05)")
+    print(f"terminal miss [m]        {fmt(res['miss'], ('median', 'p90', 'max'))}; "
+          f"share <= 0.05 m: {res['miss_le_0.05']:.2f}")
+    print("outside the workspace [m] (max over each path) "
+          f"{fmt(res['outside_workspace_m'], ('median', 'p90', 'max'))}")
+    print(f"{ref_name} time per pair  median {ref_med:.2f} s -> break-even after {breakeven:.0f} queries")
+    return res
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    base = paper_problem(args.field)
+    ref_name = pick_reference(args.reference)
+    names = [n.strip() for n in args.solvers.split(",") if n.strip()]
+    for n in names:
+        if n not in ("pinn-x0", "pinn-pair"):
+            raise SystemExit(f"--solvers: {n!r} is not a conditioned PINN")
+    info = machine_info()
+    print(f"machine: {info.get('cpu_model', info['processor'])}, {info['cpu_count']} cores, "
+          f"cuda {info['cuda']}", flush=True)
+    results = [bench_one(n, args, base, ref_name) for n in names]
+    if args.json:
+        atomic_write_json(args.json, {"machine": info, "results": results})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

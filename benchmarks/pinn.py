@@ -1,0 +1,172 @@
+"""Benchmark the single-pair PINN solver ``pinn`` on random endpoint pairs of one field.
+
+    python benchmarks/pinn.py --trials 20 [--field paper-static|paper-time-varying|random:S]
+        [--preset fast|paper|smoke] [--option KEY=VALUE ...] [--seed 0] [--threads 0]
+        [--reference reference] [--reference-cache FILE] [--timeout 600] [--json OUT.json]
+
+Pairs come from :func:`mintex.pairs.sample_pairs`.  The PINN is built once and
+trained per pair in this process (training time = the solve's wall time, measured
+with time.perf_counter); the comparison solver (``reference`` when available, else
+``collocation``) runs in a killable child process, its results optionally cached
+by endpoints.  Every trajectory is scored by :func:`mintex.evaluate.score`.
+
+Printed per pair: training time, epochs, J_pinn, J_ref, delta = (J_pinn - J_ref) / J_ref,
+replayed terminal miss; then the summary: median training time, mean / median / max
+delta (pairs where both are feasible), median miss, and the unweighted L1-L9 means
+beside the paper's Table II (``mintex/data/paper_results.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from mintex import solvers  # noqa: E402
+from mintex.cli import parse_options  # noqa: E402
+from mintex.evaluate import score  # noqa: E402
+from mintex.io import atomic_write_json  # noqa: E402
+from mintex.pairs import sample_pairs  # noqa: E402
+from mintex.presets import paper_problem, paper_results  # noqa: E402
+from mintex.residuals import LOSS_NAMES  # noqa: E402
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--trials", type=int, default=20, help="number of random endpoint pairs")
+    ap.add_argument("--field", default="paper-static", help="field preset")
+    ap.add_argument("--preset", default="fast", help="pinn preset: fast | paper | smoke")
+    ap.add_argument("--option", action="append", metavar="KEY=VALUE", help="pinn option")
+    ap.add_argument("--seed", type=int, default=0, help="pair sampling seed")
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch's default)")
+    ap.add_argument("--reference", default="", help="comparison solver (default reference, else collocation)")
+    ap.add_argument("--reference-cache", default="", help="JSON cache of the comparison solver's results")
+    ap.add_argument("--timeout", type=float, default=600.0, help="seconds per comparison solve")
+    ap.add_argument("--json", default="", help="write per-pair rows and the summary here")
+    return ap.parse_args(argv)
+
+
+def pick_reference(name: str) -> str:
+    avail = solvers.available()
+    for cand in ([name] if name else ["reference", "collocation"]):
+        if cand in avail:
+            return cand
+    raise SystemExit(f"no comparison solver available (wanted {name or 'reference or collocation'})")
+
+
+def reference_costs(name, base, pairs, timeout, cache_path) -> list[dict]:
+    from mintex.isolation import SolverWorker
+
+    cache = json.loads(Path(cache_path).read_text()) if cache_path and Path(cache_path).is_file() else {}
+    out, worker = [], None
+    field_id = hashlib.sha1(json.dumps(base.field.to_json(), sort_keys=True).encode()).hexdigest()[:12]
+    try:
+        for s, g in pairs:
+            key = f"{name}|{field_id}|{s[0]:.9g},{s[1]:.9g},{g[0]:.9g},{g[1]:.9g}"
+            if key not in cache:
+                if worker is None:
+                    worker = SolverWorker(name, base, None, {}, build_timeout=timeout)
+                    worker.__enter__()
+                    if not worker.start():
+                        raise SystemExit(f"{name}: build failed: {worker.build_error}")
+                prob = base.with_endpoints(tuple(s), tuple(g))
+                res, wall = worker.solve(prob, timeout)
+                ev = score(prob, res)
+                cache[key] = {"cost": ev.cost, "feasible": ev.feasible, "wall_s": wall, "status": res.status}
+                if cache_path:
+                    atomic_write_json(cache_path, cache)
+            out.append(cache[key])
+    finally:
+        if worker is not None:
+            worker.__exit__(None, None, None)
+    return out
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    import torch
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    base = paper_problem(args.field)
+    kind = base.field.kind
+    pairs = sample_pairs(base.workspace, args.trials, seed=args.seed)
+    ref_name = pick_reference(args.reference)
+    print(f"field {args.field} ({kind}), {args.trials} pairs (seed {args.seed}); pinn preset {args.preset}; "
+          f"comparison: {ref_name}", flush=True)
+    refs = reference_costs(ref_name, base, pairs, args.timeout, args.reference_cache)
+    cls = solvers.get("pinn")
+    t0 = time.perf_counter()
+    solver = cls(base, args.preset, parse_options(args.option))
+    print(f"pinn build {time.perf_counter() - t0:.2f} s; config {json.dumps(solver.config())}", flush=True)
+    rows = []
+    print(f"{'k':>3} {'train_s':>8} {'cpu_s':>7} {'epochs':>6} {'J_pinn':>9} {'J_ref':>9} {'delta':>9} "
+          f"{'miss_m':>8}")
+    for k, ((s, g), ref) in enumerate(zip(pairs, refs)):
+        prob = base.with_endpoints(tuple(s), tuple(g))
+        t0, c0 = time.perf_counter(), time.process_time()
+        out = solver.solve(prob)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        ev = score(prob, out)
+        ok = ev.feasible and ref["feasible"]
+        delta = (ev.cost - ref["cost"]) / ref["cost"] if ok else float("nan")
+        best = min(ev.cost, ref["cost"]) if ok else float("nan")
+        delta_best = (ev.cost - best) / best if ok else float("nan")  # against the best known cost
+        rows.append({"k": k, "start": list(s), "goal": list(g), "status": out.status, "train_s": wall,
+                     "train_cpu_s": cpu, "epochs": out.iterations, "cost": ev.cost, "ref_cost": ref["cost"],
+                     "delta": delta, "delta_best": delta_best, "miss": ev.terminal_miss,
+                     "feasible": ev.feasible, "residuals": ev.residuals, "ref_wall_s": ref["wall_s"]})
+        print(f"{k:3d} {wall:8.1f} {cpu:7.1f} {out.iterations or 0:6d} {ev.cost:9.5f} {ref['cost']:9.5f} "
+              f"{delta:9.2e} {ev.terminal_miss:8.4f}", flush=True)
+    summary = summarize(rows, kind)
+    print_summary(summary, kind)
+    if args.json:
+        atomic_write_json(args.json, {"args": vars(args), "reference": ref_name, "config": solver.config(),
+                                      "rows": rows, "summary": summary})
+    return 0
+
+
+def summarize(rows, kind) -> dict:
+    d = np.array([r["delta"] for r in rows], float)
+    db = np.array([r["delta_best"] for r in rows], float)
+    res = {k: float(np.nanmean([r["residuals"][k] for r in rows])) for k in LOSS_NAMES}
+    return {"train_s_median": float(np.median([r["train_s"] for r in rows])),
+            "train_cpu_s_median": float(np.median([r["train_cpu_s"] for r in rows])),
+            "delta_mean": float(np.nanmean(d)) if np.isfinite(d).any() else float("nan"),
+            "delta_median": float(np.nanmedian(d)) if np.isfinite(d).any() else float("nan"),
+            "delta_max": float(np.nanmax(d)) if np.isfinite(d).any() else float("nan"),
+            "delta_best_mean": float(np.nanmean(db)) if np.isfinite(db).any() else float("nan"),
+            "ref_beaten": int(np.sum(d < -1e-5)),
+            "compared": int(np.isfinite(d).sum()), "pairs": len(rows),
+            "feasible": int(sum(r["feasible"] for r in rows)),
+            "miss_median": float(np.nanmedian([r["miss"] for r in rows])),
+            "residual_means": res,
+            "ref_wall_s_median": float(np.median([r["ref_wall_s"] for r in rows]))}
+
+
+def print_summary(s, kind) -> None:
+    table = paper_results()["static_table" if kind == "static" else "time_varying_table"]["mean"]
+    print(f"\ntraining time median {s['train_s_median']:.1f} s/pair wall, {s['train_cpu_s_median']:.1f} s CPU "
+          f"(comparison solver median "
+          f"{s['ref_wall_s_median']:.1f} s/pair)")
+    print(f"delta mean {s['delta_mean']:.2e}  median {s['delta_median']:.2e}  max {s['delta_max']:.2e}  "
+          f"over {s['compared']}/{s['pairs']} pairs (paper static mean 0.094)")
+    print(f"delta against the best known cost (min of both): mean {s['delta_best_mean']:.2e}; "
+          f"pinn below the comparison solver by > 1e-5 on {s['ref_beaten']} pairs")
+    print(f"feasible {s['feasible']}/{s['pairs']}; terminal miss median {s['miss_median']:.4f} m")
+    print(f"{'term':>5} {'mean':>10} {'paper':>10} {'below':>6}")
+    for k in LOSS_NAMES:
+        p = table.get(k)
+        below = "-" if p is None else ("yes" if s["residual_means"][k] < p else "NO")
+        print(f"{k:>5} {s['residual_means'][k]:10.2e} {p if p is not None else float('nan'):10.2e} {below:>6}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

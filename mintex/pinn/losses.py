@@ -1,0 +1,99 @@
+"""The PINN losses: the paper's L1-L10 on network outputs, their weights, and annealing.
+
+The residual formulas live once in :func:`mintex.residuals.residual_terms` (the
+evaluator uses the same function); this module only supplies it with torch
+tensors: the threat c, its gradient and time derivative from :mod:`mintex.threat`
+at the predicted states, and dH/dtau either from autograd (the paper's way) or by
+the chain rule from forward-mode derivatives (the ``fast`` preset).
+
+- :func:`paper_weights`: Table I of the paper (``mintex/data/paper_results.json``),
+  w_L2 = 0 for time-varying fields; the paper gives no weight for L10 (unit default).
+- :func:`pmp_terms`: named L1-L10 from (tau, tf, x, psi, p) and their tau-derivatives.
+- :func:`weighted_sum`: the weighted total (weighting happens only here).
+- :class:`Annealer`: the learning-rate annealing of the paper (Bischof and Kraus
+  2021), lambda_k <- alpha lambda_k + (1 - alpha) max|grad L_ref| / mean|grad L_k|.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from mintex import threat
+from mintex.presets import paper_results
+from mintex.problem import Problem
+from mintex.residuals import residual_terms
+
+TERM_NAMES = tuple(f"L{k}" for k in range(1, 11))
+
+
+def paper_weights(kind: str, w_l10: float = 1.0) -> dict[str, float]:
+    """Table I weights for ``kind`` ('static' | 'time_varying'), plus w_L10."""
+    w = {k: float(v) for k, v in paper_results()["loss_weights"][kind].items()}
+    w["L10"] = float(w_l10)
+    return w
+
+
+def pmp_terms(problem: Problem, tau, tf, x1, x2, psi, p1, p2, dx1, dx2, dp1, dp2,
+              dpsi=None, dH=None, reduce=True) -> dict[str, torch.Tensor]:
+    """Unweighted L1-L10 of :func:`mintex.residuals.residual_terms` on network outputs.
+
+    All arrays are (..., N) over ``tau`` (N,); ``tf`` is a scalar tensor or (..., 1).
+    Give either ``dH`` (dH/dtau, e.g. from autograd) or ``dpsi`` (dpsi/dtau), from
+    which dH/dtau follows by the chain rule:
+    dH/dtau = c1 dx1 + c2 dx2 + tf ct + v (dp . u + p . u' dpsi), u = (cos psi, sin psi)."""
+    f, v = problem.field, problem.speed
+    t = tau * tf  # (..., N) physical time at the samples
+    c = threat.value(f, x1, x2, t)
+    c1, c2 = threat.gradient(f, x1, x2, t)
+    ct = threat.time_derivative(f, x1, x2, t)
+    if dH is None:
+        cos, sin = torch.cos(psi), torch.sin(psi)
+        dH = c1 * dx1 + c2 * dx2 + tf * ct + v * (
+            dp1 * cos + dp2 * sin + (-p1 * sin + p2 * cos) * dpsi)
+    x0 = torch.as_tensor(problem.x0, dtype=x1.dtype, device=x1.device)
+    xf = torch.as_tensor(problem.xf, dtype=x1.dtype, device=x1.device)
+    return residual_terms(lam=problem.lam, speed=v, time_varying=f.time_varying, tau=tau, tf=tf,
+                          x1=x1, x2=x2, psi=psi, p1=p1, p2=p2, dx1=dx1, dx2=dx2, dp1=dp1, dp2=dp2,
+                          dH=dH, c=c, c1=c1, c2=c2, ct=ct, x0=x0, xf=xf, reduce=reduce)
+
+
+def weighted_sum(terms: dict[str, torch.Tensor], weights: dict[str, float]) -> torch.Tensor:
+    """sum_k w_k L_k over the terms with a nonzero weight."""
+    total = 0.0
+    for k, w in weights.items():
+        if w:
+            total = total + w * terms[k]
+    return total
+
+
+class Annealer:
+    """Learning-rate annealing of the loss weights (the paper's alpha = 0.9 rule).
+
+    The reference loss is the first term of ``ref`` (the paper leaves it open; we
+    take L1, the Hamiltonian).  Every ``every`` steps the weights of the other
+    terms with a nonzero base weight are moved towards max|grad L_ref| / mean|grad L_k|."""
+
+    def __init__(self, weights: dict[str, float], alpha: float = 0.9, ref: str = "L1", every: int = 10):
+        self.alpha, self.ref, self.every = alpha, ref, every
+        self.weights = dict(weights)
+        self.step = 0
+
+    def update(self, terms: dict[str, torch.Tensor], params: list[torch.nn.Parameter]) -> dict[str, float]:
+        self.step += 1
+        if (self.step - 1) % self.every:
+            return self.weights
+
+        def grads(loss):
+            g = torch.autograd.grad(loss, params, retain_graph=True, allow_unused=True)
+            flat = [x.abs().reshape(-1) for x in g if x is not None]
+            return torch.cat(flat) if flat else torch.zeros(1)
+
+        gmax = grads(terms[self.ref]).max()
+        for k, w in self.weights.items():
+            if k == self.ref or not w or not terms[k].requires_grad:
+                continue
+            gmean = grads(terms[k]).mean()
+            if gmean > 0:
+                hat = float(gmax / gmean)
+                self.weights[k] = self.alpha * w + (1.0 - self.alpha) * hat
+        return self.weights

@@ -1,0 +1,351 @@
+"""Paper-style report of one benchmark run, made from its rows (and stored trajectories).
+
+    python -m mintex.report runs/NAME [--out DIR] [--no-figures]
+
+Writes ``reports/NAME/`` (or DIR):
+
+- ``results.csv``: the rows of ``results.jsonl`` (start/goal flattened);
+- ``table1_loss_weights``: the paper's loss weights (Table I);
+- ``table2_static`` or ``table3_time_varying``: mean and sigma of the unweighted L1-L9 and of
+  delta (the paper's definition, ``delta_paper``) per solver over its ``ok`` rows, beside the
+  paper's published values (Tables II/III);
+- ``table_solvers``: success rate, median/p90 wall time, delta mean/median/max, miss
+  distance, build/training time and, for conditioned PINNs, the break-even query count;
+- figures (PNG + PDF): per-trial panels (Figs. 1-2), all solvers' paths for one trial,
+  a multi-path figure (Fig. 3), box plots of delta and of wall time;
+- ``index.md``: every table and figure with one line on what it shows.
+
+Tables are CSV (plain units) and LaTeX (booktabs; losses x 1e-3 as in the paper).
+Statistics: mean and sigma (population, ddof = 0) over the rows with finite values.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from mintex.cli import ArgumentParser, UsageError, run_main
+from mintex.presets import paper_results
+from mintex.residuals import LOSS_NAMES
+from mintex.runstore import RunStore
+
+CONDITIONED = ("pinn-x0", "pinn-pair")  # answer many pairs from one training: break-even applies
+MULTIPATH_ORDER = ("pinn-pair", "pinn-x0", "pinn", "reference", "collocation", "shooting-scipy", "shooting-gekko")
+
+
+# ---------------------------------------------------------------------------------------
+# Statistics from the rows
+# ---------------------------------------------------------------------------------------
+def finite(values) -> np.ndarray:
+    a = np.asarray([np.nan if v is None else v for v in values], dtype=float)
+    return a[np.isfinite(a)]
+
+
+def _stat(values, fn) -> float:
+    a = finite(values)
+    return float(fn(a)) if a.size else float("nan")
+
+
+def mean(values) -> float:
+    return _stat(values, np.mean)
+
+
+def std(values) -> float:
+    return _stat(values, np.std)
+
+
+def median(values) -> float:
+    return _stat(values, np.median)
+
+
+def p90(values) -> float:
+    return _stat(values, lambda a: np.percentile(a, 90))
+
+
+def amax(values) -> float:
+    return _stat(values, np.max)
+
+
+def rows_frame(rows: list[dict]) -> pd.DataFrame:
+    flat = []
+    for r in rows:
+        r = dict(r)
+        for key in ("start", "goal"):
+            v = r.pop(key, None) or [None, None]
+            r[f"{key}_x1"], r[f"{key}_x2"] = v[0], v[1]
+        flat.append(r)
+    return pd.DataFrame(flat)
+
+
+def loss_weight_table() -> pd.DataFrame:
+    w = paper_results()["loss_weights"]
+    return pd.DataFrame([{"field": label, **{f"w_{k}": w[kind][k] for k in LOSS_NAMES}}
+                         for label, kind in (("Static", "static"), ("Time-varying", "time_varying"))])
+
+
+def residual_table(rows: list[dict], solvers: list[str], kind: str) -> pd.DataFrame:
+    """Rows L1..L9 and delta; columns the paper's mean/std, then each solver's mean/std (ok rows)."""
+    paper = paper_results()["static_table" if kind == "static" else "time_varying_table"]
+    out = []
+    for metric in (*LOSS_NAMES, "delta"):
+        key = "delta_paper" if metric == "delta" else metric
+        rec = {"metric": metric, "paper_mean": paper["mean"].get(metric), "paper_std": paper["std"].get(metric)}
+        for s in solvers:
+            vals = [r[key] for r in rows if r["solver"] == s and r["status"] == "ok"]
+            rec[f"{s}_mean"], rec[f"{s}_std"] = mean(vals), std(vals)
+        out.append(rec)
+    return pd.DataFrame(out)
+
+
+def solver_table(rows: list[dict], solvers: list[str]) -> pd.DataFrame:
+    out = []
+    for s in solvers:
+        mine = [r for r in rows if r["solver"] == s]
+        ok = [r for r in mine if r["status"] == "ok"]
+        good = [r for r in ok if r["feasible"]]
+        n = len(mine)
+        out.append({
+            "solver": s, "trials": n, "ok": len(ok), "feasible": len(good),
+            "success_rate": len(good) / n if n else float("nan"),
+            "timeouts": sum(r["status"] == "timeout" for r in mine),
+            "skipped": sum(bool(r.get("skipped")) for r in mine),
+            "wall_median_s": median(r["wall_time_s"] for r in ok),
+            "wall_p90_s": p90(r["wall_time_s"] for r in ok),
+            "delta_mean": mean(r["delta"] for r in ok), "delta_median": median(r["delta"] for r in ok),
+            "delta_max": amax(r["delta"] for r in ok),
+            "delta_paper_mean": mean(r["delta_paper"] for r in ok),
+            "miss_median_m": median(r["terminal_miss"] for r in ok),
+            "miss_max_m": amax(r["terminal_miss"] for r in ok),
+            "build_time_s": median(r["build_time_s"] for r in mine),
+            "parallel": any(bool(r.get("parallel")) for r in mine),
+        })
+    df = pd.DataFrame(out)
+    df["break_even_queries"], df["break_even_vs"] = float("nan"), None
+    by = {r["solver"]: r for r in out}
+    for i, s in enumerate(solvers):
+        if s not in CONDITIONED:
+            continue
+        base = break_even_baseline(out)
+        if base is None:
+            continue
+        gain = by[base]["wall_median_s"] - by[s]["wall_median_s"]
+        build = by[s]["build_time_s"]
+        df.loc[i, "break_even_vs"] = base
+        df.loc[i, "break_even_queries"] = build / gain if gain > 0 and np.isfinite(build) else float("inf")
+    return df
+
+
+def break_even_baseline(stats: list[dict]) -> str | None:
+    """The per-pair solver a conditioned PINN is compared with: ``pinn`` (retrained per pair)
+    when it solved some pair feasibly, else the fastest per-pair solver that did."""
+    per_pair = [r for r in stats if r["solver"] not in CONDITIONED and r["feasible"] > 0
+                and np.isfinite(r["wall_median_s"])]
+    for r in per_pair:
+        if r["solver"] == "pinn":
+            return "pinn"
+    return min(per_pair, key=lambda r: r["wall_median_s"])["solver"] if per_pair else None
+
+
+# ---------------------------------------------------------------------------------------
+# Writers
+# ---------------------------------------------------------------------------------------
+def fmt(v, scale: float = 1.0) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "--"
+    if isinstance(v, (bool, np.bool_)):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, float) and math.isinf(v):
+        return "never"
+    if isinstance(v, (float, np.floating)):
+        return f"{float(v) * scale:.4g}"
+    return str(v)
+
+
+def tex_escape(s: str) -> str:
+    return str(s).replace("\\", r"\textbackslash{}").replace("_", r"\_").replace("%", r"\%").replace("&", r"\&")
+
+
+def to_latex(df: pd.DataFrame, caption: str, label: str, scale_rows: set[str] | None = None,
+             scale: float = 1.0, headers: list[str] | None = None) -> str:
+    """A booktabs table; rows whose first cell is in scale_rows are multiplied by scale."""
+    cols = list(df.columns)
+    heads = headers or [tex_escape(c) for c in cols]
+    lines = [r"\begin{table}", r"\centering", rf"\caption{{{caption}}}", rf"\label{{{label}}}",
+             r"\begin{tabular}{l" + "r" * (len(cols) - 1) + "}", r"\toprule", " & ".join(heads) + r" \\",
+             r"\midrule"]
+    for _, row in df.iterrows():
+        sc = scale if scale_rows and row.iloc[0] in scale_rows else 1.0
+        cells = [tex_escape(fmt(row.iloc[0]))] + [tex_escape(fmt(v, sc)) for v in row.iloc[1:]]
+        lines.append(" & ".join(cells) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
+    return "\n".join(lines) + "\n"
+
+
+def to_markdown(df: pd.DataFrame) -> str:
+    cols = list(df.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join(lines)
+
+
+def write_table(out: Path, stem: str, df: pd.DataFrame, tex: str) -> list[str]:
+    df.to_csv(out / f"{stem}.csv", index=False)
+    (out / f"{stem}.tex").write_text(tex)
+    return [f"{stem}.csv", f"{stem}.tex"]
+
+
+# ---------------------------------------------------------------------------------------
+# Figures
+# ---------------------------------------------------------------------------------------
+def pick_trial(rows: list[dict]) -> int | None:
+    """The trial that most solvers solved feasibly (lowest index on ties)."""
+    counts: dict[int, int] = {}
+    for r in rows:
+        counts.setdefault(r["trial"], 0)
+        counts[r["trial"]] += int(r["status"] == "ok" and bool(r["feasible"]))
+    return min(counts, key=lambda t: (-counts[t], t)) if counts else None
+
+
+def make_figures(store: RunStore, rows: list[dict], solvers: list[str], out: Path) -> list[tuple[str, str]]:
+    from mintex import figures
+
+    made: list[tuple[str, str]] = []  # (png name, one-line description)
+    kind = store.problem().field.kind.replace("_", "-")
+    trial = pick_trial(rows)
+    if trial is not None:
+        prob = store.problem(trial)
+        trajs = {s: tr for s in solvers if (tr := store.load_trajectory(trial, s)) is not None}
+        status = {r["solver"]: r for r in rows if r["trial"] == trial}
+        for s, tr in trajs.items():
+            r = status[s]
+            cost = fmt(r["cost"])
+            name = figures.trial_panel(prob, tr, out / f"fig_panel_trial{trial}_{s}",
+                                       title=f"{s}, trial {trial} ({kind} field): J = {cost}, "
+                                             f"status {r['status']}")[0]
+            made.append((name, f"Per-trial panel (paper Figs. 1-2) of {s} on trial {trial}: H vs H_d, "
+                               "dH/dt vs dc/dt, path over the field, dH/dpsi, co-state and state derivatives "
+                               "against the necessary conditions."))
+        if trajs:
+            name = figures.overlay(prob, trajs, out / f"fig_paths_trial{trial}",
+                                   title=f"trial {trial}: all solvers")[0]
+            made.append((name, f"All solvers' paths for trial {trial} over the threat field."))
+    by_solver = [s for s in MULTIPATH_ORDER if s in solvers] + [s for s in solvers if s not in MULTIPATH_ORDER]
+    for s in by_solver:
+        ok_trials = [r["trial"] for r in rows if r["solver"] == s and r["status"] == "ok"]
+        trajs = {t: tr for t in ok_trials[:3] if (tr := store.load_trajectory(t, s)) is not None}
+        if trajs:
+            name = figures.multipath(store.problem(), trajs, out / "fig_multipath",
+                                     title=f"{s}: trials {', '.join(map(str, trajs))}")[0]
+            made.append((name, f"Multi-path figure (paper Fig. 3) of {s}: paths of trials "
+                               f"{', '.join(map(str, trajs))}, their Hamiltonians, state and co-state dynamics."))
+            break
+    deltas = {s: [r["delta"] for r in rows if r["solver"] == s and r["status"] == "ok"] for s in solvers}
+    name = figures.boxplots(deltas, out / "fig_box_delta", r"$\delta$ = (J - J_best) / J_best",
+                            "cost gap to the best feasible solver per trial (ok rows)")[0]
+    made.append((name, "Box plot per solver of delta, the relative cost gap to the trial's best feasible cost."))
+    walls = {s: [r["wall_time_s"] for r in rows if r["solver"] == s and r["status"] == "ok"] for s in solvers}
+    name = figures.boxplots(walls, out / "fig_box_wall", "wall time per solve [s]",
+                            "solve wall time (ok rows; build excluded)", log=True)[0]
+    made.append((name, "Box plot per solver of the solve wall time (log scale; one-time build excluded)."))
+    return made
+
+
+# ---------------------------------------------------------------------------------------
+# Main
+# ---------------------------------------------------------------------------------------
+def build_parser() -> ArgumentParser:
+    ap = ArgumentParser(prog="python -m mintex.report", description=__doc__.split("\n")[0])
+    ap.add_argument("run", help="run folder (runs/NAME) written by python -m mintex.compare")
+    ap.add_argument("--out", help="report folder (default reports/NAME)")
+    ap.add_argument("--no-figures", action="store_true", help="tables and index only")
+    return ap
+
+
+def make_report(run, out=None, figures: bool = True) -> Path:
+    store = RunStore(run)
+    if not store.path.is_dir():
+        raise UsageError(f"{run}: no such run folder")
+    if not store.exists() or not store.results_path.exists():
+        raise UsageError(f"{run}: not a run folder (needs config.json and results.jsonl)")
+    try:
+        config = store.config()
+        problem = store.problem()
+    except Exception as exc:  # noqa: BLE001 - an unreadable run folder is invalid input
+        raise UsageError(f"{run}: unreadable run folder ({type(exc).__name__}: {exc})") from None
+    rows = store.rows()
+    if not rows:
+        raise UsageError(f"{run}: results.jsonl has no rows yet")
+    solvers = [s for s in config["solvers"] if any(r["solver"] == s for r in rows)]
+    kind = problem.field.kind
+    out = Path(out) if out else Path("reports") / store.path.name
+    out.mkdir(parents=True, exist_ok=True)
+
+    rows_frame(rows).to_csv(out / "results.csv", index=False)
+    tables = []  # (files, description, frame)
+    w = loss_weight_table()
+    tables.append((write_table(out, "table1_loss_weights", w, to_latex(
+        w, "Weights used for the loss terms (the paper's Table I).", "tab:loss-weights",
+        headers=["", *[f"$w_{{\\mathcal{{L}}_{k}}}$" for k in range(1, 10)]])),
+        "The paper's hand-tuned PINN loss weights (Table I).", w))
+    res = residual_table(rows, solvers, kind)
+    stem, label = ("table2_static", "Table II") if kind == "static" else ("table3_time_varying", "Table III")
+    heads = ["", r"paper $\mu$", r"paper $\sigma$"] + [f"{tex_escape(s)} {m}" for s in solvers
+                                                     for m in (r"$\mu$", r"$\sigma$")]
+    tables.append((write_table(out, stem, res, to_latex(
+        res, f"Unweighted $\\mathcal{{L}}_1$--$\\mathcal{{L}}_9$ ($\\times 10^{{-3}}$) and $\\delta$ "
+             f"(paper definition) over each solver's ok rows, {kind.replace('_', '-')} field, beside the "
+             f"paper's {label}.", f"tab:{stem}", scale_rows=set(LOSS_NAMES), scale=1e3, headers=heads)),
+        f"Mean and sigma of the unweighted L1-L9 and of delta (paper definition: right-Riemann cost vs "
+        f"the first of {', '.join(config.get('paper_baselines') or ['-'])} that solved the trial) per solver "
+        f"over its ok rows, beside the paper's {label} (CSV in plain units; LaTeX losses x 1e-3).", res))
+    comp = solver_table(rows, solvers)
+    tables.append((write_table(out, "table_solvers", comp, to_latex(
+        comp, f"Solver comparison on {len({r['trial'] for r in rows})} trials ({kind.replace('_', '-')} field).",
+        "tab:solvers")),
+        "Per solver: success rate (ok and feasible), timeouts, median/p90 solve wall time, delta "
+        "mean/median/max, terminal miss, build/training time, break-even queries for conditioned PINNs.", comp))
+    figs = make_figures(store, rows, solvers, out) if figures else []
+    write_index(out, store, config, rows, tables, figs)
+    return out
+
+
+def write_index(out: Path, store: RunStore, config: dict, rows, tables, figs) -> None:
+    env = store.read_json("environment.json") if (store.path / "environment.json").exists() else {}
+    mach = env.get("machine", {})
+    parallel = any(bool(r.get("parallel")) for r in rows)
+    lines = [f"# Benchmark report: {store.path.name}", "",
+             f"- field: `{config['field']}` ({store.problem().field.kind}), trials: "
+             f"{len({r['trial'] for r in rows})}, preset: `{config['preset']}`, seed: {config['seed']}, "
+             f"min separation: {config['min_separation']} m" + (f", goal fixed at {config['goal']}"
+                                                                if config.get("goal") else ""),
+             f"- solvers: {', '.join(config['solvers'])}; timeout {config['timeout']} s per solve",
+             f"- machine: {mach.get('cpu_model', mach.get('processor', '?'))}, {mach.get('cpu_count', '?')} "
+             f"CPUs, GPU: {mach.get('gpu', 'none')}"
+             + ("; timings taken under parallel workers" if parallel else ""),
+             f"- run created {config.get('created', '?')}: `{config.get('command', '')}`",
+             "- rows: [results.csv](results.csv)", "", "## Tables", ""]
+    for files, desc, df in tables:
+        lines += [f"**{files[0].rsplit('.', 1)[0]}** ([CSV]({files[0]}), [LaTeX]({files[1]})): {desc}", "",
+                  to_markdown(df), ""]
+    lines += ["## Figures", ""]
+    for png, desc in figs:
+        pdf = png.rsplit(".", 1)[0] + ".pdf"
+        lines += [f"**{png}** ([PDF]({pdf})): {desc}", "", f"![{desc}]({png})", ""]
+    (out / "index.md").write_text("\n".join(lines))
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    out = make_report(args.run, args.out, figures=not args.no_figures)
+    print(f"report: {out / 'index.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_main(main, prog="mintex.report"))

@@ -1,0 +1,119 @@
+"""Test-only solvers with known answers and known failure modes (load with MINTEX_SOLVERS=tests.fake_solvers).
+
+- ``fake-line``: the straight line at speed v (the exact optimum of a uniform field,
+  cost (lam + base) |xf - x0| / v).
+- ``fake-arc``: a circular arc bulging left by a half-angle of 0.3 rad (feasible, longer:
+  cost (lam + base) * arc / v in a uniform field).
+- ``fake-slow``: the straight line after sleeping $MINTEX_FAKE_SLEEP seconds (default 0.25).
+- ``fake-static``: the straight line, static fields only (skipped on time-varying ones).
+- ``fake-hang`` sleeps forever, ``fake-crash`` raises, ``fake-die`` kills its own process,
+  ``fake-buildfail`` raises while building.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from mintex.solvers import Solver, register
+from mintex.trajectory import SolverOutput, Trajectory
+
+ARC_HALF_ANGLE = 0.3
+
+
+def line(problem, n: int = 41) -> Trajectory:
+    d = problem.xf - problem.x0
+    dist = float(np.linalg.norm(d))
+    s = np.linspace(0.0, 1.0, n)
+    return Trajectory(s * dist / problem.speed, problem.x0 + s[:, None] * d,
+                      np.full(n, np.arctan2(d[1], d[0])))
+
+
+def arc(problem, theta: float = ARC_HALF_ANGLE, n: int = 81) -> Trajectory:
+    """Constant-speed circular arc from start to goal; heading turns from psi0 - theta to psi0 + theta."""
+    d = problem.xf - problem.x0
+    chord = float(np.linalg.norm(d))
+    radius = chord / (2 * np.sin(theta))
+    length = 2 * radius * theta
+    psi0 = np.arctan2(d[1], d[0]) - theta
+    s = np.linspace(0.0, 1.0, n)
+    psi = psi0 + 2 * theta * s
+    # x(s) = x0 + R (sin psi - sin psi0, -(cos psi - cos psi0))
+    x = problem.x0 + radius * np.column_stack([np.sin(psi) - np.sin(psi0), -(np.cos(psi) - np.cos(psi0))])
+    return Trajectory(s * length / problem.speed, x, psi)
+
+
+class _Fake(Solver):
+    presets = ("default", "smoke")
+    description = "test-only"
+
+    def solve(self, problem):
+        return SolverOutput("ok", "straight line", line(problem), iterations=1)
+
+
+@register
+class FakeLine(_Fake):
+    name = "fake-line"
+
+
+@register
+class FakeArc(_Fake):
+    name = "fake-arc"
+
+    def solve(self, problem):
+        return SolverOutput("ok", "circular arc", arc(problem), iterations=2)
+
+
+@register
+class FakeSlow(_Fake):
+    name = "fake-slow"
+
+    def __init__(self, problem, preset=None, options=None):
+        super().__init__(problem, preset, options)
+        time.sleep(0.05)
+
+    def solve(self, problem):
+        time.sleep(float(os.environ.get("MINTEX_FAKE_SLEEP", "0.25")))
+        return SolverOutput("ok", "straight line (slow)", line(problem), iterations=3)
+
+
+@register
+class FakeStatic(_Fake):
+    name = "fake-static"
+    handles = ("static",)
+
+
+@register
+class FakeHang(_Fake):
+    name = "fake-hang"
+
+    def solve(self, problem):
+        while True:
+            time.sleep(1.0)
+
+
+@register
+class FakeCrash(_Fake):
+    name = "fake-crash"
+
+    def solve(self, problem):
+        raise RuntimeError("fake solver raised on purpose")
+
+
+@register
+class FakeDie(_Fake):
+    name = "fake-die"
+
+    def solve(self, problem):
+        os._exit(3)
+
+
+@register
+class FakeBuildFail(_Fake):
+    name = "fake-buildfail"
+
+    def __init__(self, problem, preset=None, options=None):
+        super().__init__(problem, preset, options)
+        raise RuntimeError("fake build failure")

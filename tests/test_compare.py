@@ -1,0 +1,254 @@
+"""The benchmark runner: known-answer rows, failures as rows, crash + resume, parallel = serial,
+invalid input exits 2 and writes nothing.  Fake solvers: tests/fake_solvers.py."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+import tests.fake_solvers  # noqa: E402,F401 - registers the fake solvers in this process
+from mintex import compare, solvers  # noqa: E402
+from mintex.cli import run_main  # noqa: E402
+from mintex.runstore import RunStore, add_deltas, strip_timings  # noqa: E402
+from tests.fake_solvers import ARC_HALF_ANGLE  # noqa: E402
+
+LAM, BASE, SPEED = 0.0, 1.0, 10.0
+REAL = [s for s in ("collocation",) if s in solvers.available()]  # a fast classical solver, if landed
+SOLVERS = ["fake-line", "fake-arc", "fake-slow", *REAL]
+TRIALS = 3
+
+
+def env():
+    e = dict(os.environ)
+    e["MINTEX_SOLVERS"] = "tests.fake_solvers"
+    e["PYTHONPATH"] = str(ROOT) + os.pathsep + e.get("PYTHONPATH", "")
+    e.setdefault("MINTEX_FAKE_SLEEP", "0.3")
+    e["OMP_NUM_THREADS"] = "1"
+    return e
+
+
+def compare_cmd(*args):
+    return [sys.executable, "-m", "mintex.compare", "--no-progress", *map(str, args)]
+
+
+def run_compare(*args, timeout=240):
+    p = subprocess.run(compare_cmd(*args), cwd=ROOT, env=env(), capture_output=True, text=True,
+                       timeout=timeout)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return p
+
+
+def rows_of(path):
+    return [json.loads(line) for line in (Path(path) / "results.jsonl").read_text().splitlines()]
+
+
+def comparable(rows):
+    return sorted((strip_timings(r) for r in rows), key=lambda r: (r["trial"], r["solver"]))
+
+
+@pytest.fixture(scope="module")
+def uniform(tmp_path_factory):
+    d = tmp_path_factory.mktemp("fields")
+    (d / "uniform.json").write_text(json.dumps({"kind": "static", "rbf": [], "base": BASE, "scale": 5.0}))
+    (d / "uniform-tv.json").write_text(json.dumps({"kind": "time_varying", "rbf": [], "base": BASE,
+                                                    "scale": 5.0}))
+    return d
+
+
+def common_args(uniform):
+    """The crash/resume run: the fakes plus a real classical solver when one has landed."""
+    field = uniform / "uniform.json" if not REAL else "paper-static"
+    return ["--field", field, "--trials", TRIALS, "--solvers", ",".join(SOLVERS), "--preset", "smoke",
+            "--seed", 3, "--timeout", 120, "--paper-baseline", REAL[0] if REAL else "fake-line"]
+
+
+@pytest.fixture(scope="module")
+def serial_run(tmp_path_factory, uniform):
+    out = tmp_path_factory.mktemp("runs") / "serial"
+    run_compare(*common_args(uniform), "--out", out)
+    return out
+
+
+FAKES = "fake-line,fake-arc,fake-slow"
+
+
+def fake_args(uniform):
+    return ["--field", uniform / "uniform.json", "--trials", TRIALS, "--solvers", FAKES, "--seed", 1,
+            "--paper-baseline", "fake-line"]
+
+
+@pytest.fixture(scope="module")
+def fake_run(tmp_path_factory, uniform):
+    """Serial run of the fake solvers on a uniform field (known answers; baseline for parallel runs)."""
+    out = tmp_path_factory.mktemp("runs") / "fake"
+    run_compare(*fake_args(uniform), "--out", out)
+    return out
+
+
+# -- known answers -----------------------------------------------------------------------
+def test_uniform_field_rows_have_known_costs(fake_run):
+    out = fake_run
+    rows = rows_of(out)
+    names = FAKES.split(",")
+    assert [(r["trial"], r["solver"]) for r in rows] == [(t, s) for t in range(TRIALS) for s in names]
+    pairs = np.array(json.loads((out / "pairs.json").read_text()))
+    for r in rows:
+        dist = float(np.linalg.norm(pairs[r["trial"], 1] - pairs[r["trial"], 0]))
+        assert r["start"] == pairs[r["trial"], 0].tolist() and r["seed"] == 1
+        assert r["status"] == "ok" and r["feasible"]
+        if r["solver"] in ("fake-line", "fake-slow"):  # straight line: (lam + base) |xf - x0| / v, delta 0
+            assert r["cost"] == pytest.approx((LAM + BASE) * dist / SPEED, rel=1e-9)
+            assert r["delta"] == 0.0 and r["delta_paper"] == 0.0
+        else:  # arc / chord = theta / sin(theta)
+            gap = ARC_HALF_ANGLE / np.sin(ARC_HALF_ANGLE) - 1
+            assert r["delta"] == pytest.approx(gap, rel=1e-6)
+            assert r["delta_paper"] == pytest.approx(gap, rel=1e-6) and r["delta_paper_vs"] == "fake-line"
+        for k in ("cost_paper", "replay_cost", "terminal_miss", "tf", "wall_time_s", "build_time_s",
+                  "iterations", *[f"L{i}" for i in range(1, 10)]):
+            assert r[k] is not None, k
+    assert min(r["wall_time_s"] for r in rows if r["solver"] == "fake-slow") >= 0.25
+    store = RunStore(out)
+    tr = store.load_trajectory(0, "fake-arc")
+    assert tr is not None and tr.t[-1] == pytest.approx(rows[1]["tf"])
+    assert not (out / "pending.jsonl").exists()
+    for name in ("config.json", "problem.json", "environment.json", "solvers.json"):
+        assert (out / name).is_file(), name
+    env_ = json.loads((out / "environment.json").read_text())
+    assert "cpu_count" in env_["machine"] and "numpy" in env_["packages"]
+
+
+def test_add_deltas_uses_best_feasible_ok_row():
+    rows = [{"solver": "a", "status": "ok", "feasible": True, "cost": 2.0, "cost_paper": 2.2},
+            {"solver": "reference", "status": "ok", "feasible": True, "cost": 2.5, "cost_paper": 2.0},
+            {"solver": "c", "status": "ok", "feasible": False, "cost": 1.0, "cost_paper": 1.0},
+            {"solver": "d", "status": "failed", "feasible": False, "cost": None, "cost_paper": None}]
+    add_deltas(rows)
+    assert [r["delta"] for r in rows] == [0.0, 0.25, -0.5, None]
+    assert rows[0]["delta_paper"] == pytest.approx(0.1) and rows[0]["delta_paper_vs"] == "reference"
+    assert rows[3]["delta_paper"] is None
+
+
+# -- failures are rows ---------------------------------------------------------------------
+def test_hang_crash_die_skip_become_rows_and_run_goes_on(tmp_path, uniform):
+    out = tmp_path / "fail"
+    t0 = time.perf_counter()
+    run_compare("--field", uniform / "uniform-tv.json", "--trials", 2, "--timeout", 1.5,
+                "--solvers", "fake-hang,fake-crash,fake-die,fake-buildfail,fake-static,fake-line", "--out", out)
+    assert time.perf_counter() - t0 < 90
+    rows = {(r["trial"], r["solver"]): r for r in rows_of(out)}
+    assert len(rows) == 12
+    for t in range(2):
+        assert rows[t, "fake-hang"]["status"] == "timeout"
+        assert rows[t, "fake-hang"]["wall_time_s"] >= 1.4
+        crash = rows[t, "fake-crash"]
+        assert crash["status"] == "failed" and "raised on purpose" in crash["message"]
+        assert rows[t, "fake-die"]["status"] == "failed" and "died" in rows[t, "fake-die"]["message"]
+        assert "build failed" in rows[t, "fake-buildfail"]["message"]
+        skip = rows[t, "fake-static"]
+        assert skip["status"] == "failed" and skip["skipped"] and skip["message"].startswith("skipped:")
+        assert rows[t, "fake-line"]["status"] == "ok" and rows[t, "fake-line"]["delta"] == 0.0
+
+
+# -- crash safety ----------------------------------------------------------------------------
+def test_sigkill_then_resume_equals_uninterrupted(tmp_path, uniform, serial_run):
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(compare_cmd(*common_args(uniform), "--out", out), cwd=ROOT, env=env(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    pending = out / "pending.jsonl"
+    deadline = time.time() + 180
+    while time.time() < deadline and proc.poll() is None:  # kill inside trial 1, after trial 0 completed
+        if pending.exists() and any(json.loads(x)["trial"] >= 1 for x in pending.read_text().splitlines()):
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "run finished before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    partial = rows_of(out)
+    assert len(partial) < len(SOLVERS) * TRIALS
+    with open(out / "results.jsonl", "a") as fh:  # a crash can also leave a cut line
+        fh.write('{"trial": 2, "solver": "fake-li')
+    run_compare(*common_args(uniform), "--out", out, "--resume")
+    resumed = rows_of(out)
+    assert len(resumed) == len(SOLVERS) * TRIALS
+    assert comparable(resumed) == comparable(rows_of(serial_run))
+    # resuming a finished run runs nothing and keeps the rows (in process: no solver starts)
+    argv = [str(a) for a in common_args(uniform)] + ["--out", str(out), "--resume", "--no-progress"]
+    assert run_main(compare.main, argv, prog="mintex.compare") == 0
+    assert rows_of(out) == resumed
+
+
+def test_store_repairs_cut_lines_and_partial_trials(tmp_path):
+    store = RunStore(tmp_path)
+    row = {"trial": 0, "solver": "a", "status": "ok", "feasible": True, "cost": 1.0, "cost_paper": 1.0}
+    store.append_trial(add_deltas([dict(row), {**row, "solver": "b", "cost": 2.0}]))
+    store.append_trial([{**row, "trial": 1}])  # trial 1 cut short: only 'a' made it
+    with open(store.results_path, "a") as fh:
+        fh.write('{"trial": 1, "sol')
+    store.append_pending({**row, "trial": 1})
+    store.append_pending({**row, "trial": 0, "solver": "b"})  # already complete: ignored
+    with open(store.pending_path, "a") as fh:
+        fh.write('{"trial": 1, "solver": "b", "sta')
+    complete, pending = store.load(["a", "b"])
+    assert sorted(complete) == [0] and sorted(pending) == [(1, "a")]
+    assert len(store.rows()) == 2 and store.results_path.read_text().endswith("\n")
+    assert store.pending_path.read_text().endswith("\n")
+
+
+# -- parallel = serial ---------------------------------------------------------------------
+@pytest.mark.parametrize("mode", [["--workers", "2"], ["--dask", "local:2"]], ids=["workers", "dask"])
+def test_parallel_rows_equal_serial(tmp_path, uniform, fake_run, mode):
+    out = tmp_path / "par"
+    run_compare(*fake_args(uniform), "--out", out, *mode)
+    rows = rows_of(out)
+    assert all(r["parallel"] for r in rows)
+    assert not any(r["parallel"] for r in rows_of(fake_run))
+    assert comparable(rows) == comparable(rows_of(fake_run))
+
+
+# -- invalid input: exit 2, one line, nothing written ---------------------------------------
+@pytest.mark.parametrize("bad", [
+    ["--trials", "0"], ["--trials", "x"], ["--solvers", "nope"], ["--solvers", "fake-line,nope"],
+    ["--preset", "huge"], ["--timeout", "-1"], ["--workers", "0"], ["--dask", "local:zero"],
+    ["--workers", "2", "--dask", "local:2"], ["--field", "no-such-field"], ["--field", "missing.json"],
+    ["--field", "BADJSON"], ["--field", "BADFIELD"], ["--goal", "99", "0"], ["--min-separation", "1000"],
+    ["--option", "fake-line"], ["--option", "other.k=1"], ["--seed", "-1"], ["--paper-baseline", "fake-arc"],
+    ["--bogus"], ["--exclude", "nope"], ["--solvers", "fake-line", "--exclude", "fake-arc"],
+], ids=lambda b: " ".join(b))
+def test_invalid_options_exit_2_and_write_nothing(tmp_path, capsys, bad):
+    (tmp_path / "bad.json").write_text("{not json")
+    (tmp_path / "badfield.json").write_text(json.dumps({"kind": "static", "rbf": [{"a0": 1}]}))
+    bad = [str(tmp_path / "bad.json") if b == "BADJSON" else str(tmp_path / "badfield.json") if b == "BADFIELD"
+           else str(tmp_path / b) if b == "missing.json" else b for b in bad]
+    out = tmp_path / "run"
+    argv = ["--out", str(out), "--solvers", "fake-line", "--no-progress", *bad]
+    if "--solvers" in bad[:1]:
+        argv = ["--out", str(out), "--no-progress", *bad]
+    assert run_main(compare.main, argv, prog="mintex.compare") == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("mintex.compare: error:") and "\n" not in err
+    assert not out.exists()
+
+
+def test_existing_run_needs_resume_and_same_config(tmp_path, uniform, capsys, monkeypatch):
+    monkeypatch.setenv("MINTEX_SOLVERS", "tests.fake_solvers")  # for the solver's child process
+    out = tmp_path / "run"
+    base = ["--field", str(uniform / "uniform.json"), "--trials", "1", "--solvers", "fake-line", "--out", str(out),
+            "--no-progress"]
+    assert run_main(compare.main, base, prog="mintex.compare") == 0
+    before = (out / "results.jsonl").read_text()
+    assert run_main(compare.main, base, prog="mintex.compare") == 2  # exists, no --resume
+    assert run_main(compare.main, [*base, "--resume", "--seed", "5"], prog="mintex.compare") == 2
+    assert "seed differs" in capsys.readouterr().err
+    assert (out / "results.jsonl").read_text() == before

@@ -1,0 +1,144 @@
+"""shooting-scipy and shooting-gekko on problems with known answers, failures, and the CLI."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mintex.evaluate import score
+from mintex.presets import paper_problem
+from mintex.problem import RBF, Field, Problem
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+WS = ((-8.0, 8.0), (-8.0, 8.0))
+# Uniform field: c = base everywhere, so the optimum is the straight line at (lam + base) |xf - x0| / v.
+UNIFORM = Problem(WS, 2.0, 0.5, Field("static", (), 1.5, 5.0), (-3.0, -1.0), (4.0, 2.0))
+# One isotropic peak centred on the start-goal line: two mirror-image detours of equal cost.
+PEAK = Problem(WS, 10.0, 0.0, Field("static", (RBF(1.0, (0.0, 0.0), ((1.0, 0.0), (0.0, 1.0))),), 1.0, 5.0),
+               (-4.0, 0.0), (4.0, 0.0))
+GEKKO_FAST = {"guesses": 2, "nodes": 81}
+
+
+def solver(name, problem, **options):
+    from mintex import solvers
+
+    return solvers.get(name)(problem, None, options)
+
+
+def line_deviation(problem, x):
+    d = (problem.xf - problem.x0) / problem.distance
+    rel = x - problem.x0
+    return float(np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0]).max())
+
+
+@pytest.mark.parametrize("name,tol", [("shooting-scipy", 1e-9), ("shooting-gekko", 1e-5)])
+def test_uniform_field_gives_the_straight_line_at_the_exact_cost(name, tol):
+    opts = GEKKO_FAST if name == "shooting-gekko" else {}
+    out = solver(name, UNIFORM, **opts).solve(UNIFORM)
+    assert out.status == "ok", out.message
+    ev = score(UNIFORM, out)
+    exact = (UNIFORM.lam + UNIFORM.field.base) * UNIFORM.distance / UNIFORM.speed
+    assert abs(ev.cost - exact) <= tol * exact
+    assert abs(out.trajectory.tf - UNIFORM.distance / UNIFORM.speed) <= 1e-6
+    assert line_deviation(UNIFORM, out.trajectory.x) <= 1e-6
+    assert ev.terminal_miss <= 1e-5
+    # Static co-states: H = lam + c + v p.(cos psi, sin psi) = 0 along the path.
+    p, psi = out.trajectory.p, out.trajectory.psi
+    ham = UNIFORM.lam + UNIFORM.field.base + UNIFORM.speed * (p[:, 0] * np.cos(psi) + p[:, 1] * np.sin(psi))
+    assert np.abs(ham).max() <= 1e-9
+
+
+@pytest.fixture(scope="module")
+def peak_results():
+    return {name: solver(name, PEAK, **(GEKKO_FAST if name == "shooting-gekko" else {})).solve(PEAK)
+            for name in ("shooting-scipy", "shooting-gekko")}
+
+
+@pytest.mark.parametrize("name", ["shooting-scipy", "shooting-gekko"])
+def test_symmetric_peak_gives_a_symmetric_detour(peak_results, name):
+    out = peak_results[name]
+    assert out.status == "ok", out.message
+    tr = out.trajectory
+    assert np.abs(tr.x[:, 1]).max() > 1.0  # goes around the peak, not over it
+    assert np.all(np.sign(tr.x[1:-1, 1]) == np.sign(tr.x[len(tr.t) // 2, 1]))  # on one side only
+    # Mirror symmetry about x1 = 0: the path run backwards is its own reflection.
+    back = np.interp(tr.tf - tr.t, tr.t, tr.x[:, 1])
+    assert np.abs(back - tr.x[:, 1]).max() <= 2e-3
+    fwd1 = np.interp(tr.tf - tr.t, tr.t, tr.x[:, 0])
+    assert np.abs(fwd1 + tr.x[:, 0]).max() <= 2e-3
+
+
+def test_both_shooting_solvers_agree_on_the_symmetric_detour_cost(peak_results):
+    costs = [score(PEAK, peak_results[n]).cost for n in ("shooting-scipy", "shooting-gekko")]
+    assert abs(costs[0] - costs[1]) <= 1e-4 * costs[0]
+    # and the detour beats going straight over the peak
+    straight = Problem(WS, 10.0, 0.0, PEAK.field, PEAK.start, PEAK.goal)
+    from mintex.evaluate import trajectory_cost
+    from mintex.trajectory import Trajectory
+
+    t = np.linspace(0, PEAK.distance / PEAK.speed, 401)
+    line = Trajectory(t, np.column_stack([-4 + PEAK.speed * t, 0 * t]), 0 * t)
+    assert costs[0] < trajectory_cost(straight, line)
+
+
+def test_shooting_scipy_forced_failure_is_reported_not_raised():
+    out = solver("shooting-scipy", PEAK, max_iter=0, segments=0).solve(PEAK)  # no Newton step, no seed
+    assert out.status == "failed"
+    assert "no shooting candidate converged" in out.message
+    assert out.trajectory is None
+
+
+def test_shooting_gekko_forced_failure_carries_gekkos_message():
+    out = solver("shooting-gekko", PEAK, guesses=1, max_iter=1).solve(PEAK)
+    assert out.status == "failed"
+    assert "Gekko" in out.message and "no guess converged" in out.message
+
+
+def test_unknown_option_is_a_build_error():
+    with pytest.raises(ValueError, match="unknown option"):
+        solver("shooting-scipy", PEAK, no_such_option=1)
+
+
+def test_shooting_scipy_time_varying_satisfies_the_transversality_condition():
+    prob = paper_problem("paper-time-varying", start=(3.8349, -6.4460), goal=(-12.8527, -13.5372))
+    out = solver("shooting-scipy", prob).solve(prob)
+    assert out.status == "ok", out.message
+    ev = score(prob, out)
+    assert ev.feasible and ev.terminal_miss <= 1e-4
+    tr = out.trajectory
+    c = prob.field.threat(tr.x[-1], tr.tf)
+    ham = prob.lam + c + prob.speed * (tr.p[-1, 0] * np.cos(tr.psi[-1]) + tr.p[-1, 1] * np.sin(tr.psi[-1]))
+    assert abs(ham) <= 1e-6
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "mintex.solve", *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=300)
+
+
+@pytest.mark.parametrize("field,start,goal", [
+    ("paper-static", (-10.0, -10.0), (10.0, 8.0)),
+    ("paper-time-varying", (3.8349, -6.4460), (-12.8527, -13.5372)),
+])
+def test_cli_shooting_scipy_on_paper_problems(tmp_path, field, start, goal):
+    path = tmp_path / "problem.json"
+    obj = paper_problem(field, start, goal).to_json()
+    obj["field"] = field  # the preset name, as a user would write it
+    path.write_text(json.dumps(obj))
+    r = run_cli(str(path), "--solver", "shooting-scipy")
+    assert r.returncode == 0, r.stdout + r.stderr
+    rec = json.loads(r.stdout)
+    assert rec["status"] == "ok" and rec["feasible"] and rec["costate_source"] == "solver"
+
+
+def test_cli_shooting_gekko_on_a_time_varying_problem_exits_1_with_the_skip_reason(tmp_path):
+    path = tmp_path / "problem.json"
+    obj = paper_problem("paper-time-varying").to_json()
+    path.write_text(json.dumps(obj))
+    r = run_cli(str(path), "--solver", "shooting-gekko")
+    assert r.returncode == 1, r.stdout + r.stderr
+    rec = json.loads(r.stdout)
+    assert rec["status"] == "failed" and "static fields only" in rec["message"]
