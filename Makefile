@@ -48,11 +48,11 @@ benchmark-paper: $(STAMP)
 	$(PY) -m mintex.report runs/paper-static-paperpreset
 
 # 3 trials, smoke preset, all solvers, then the report (replaced on every run). The goal is
-# fixed so that pinn-x0 trains once instead of once per trial.
+# fixed so that pinn-x0 trains once instead of once per trial; Gekko (no smoke preset) gets one guess.
 smoke: $(STAMP)
 	rm -rf runs/smoke reports/smoke
 	$(PY) -m mintex.compare --field paper-static --trials 3 --preset smoke --goal 10 8 --timeout $(TIMEOUT) \
-		--out runs/smoke
+		--option shooting-gekko.guesses=1 --option shooting-gekko.per_guess_time=10 --out runs/smoke
 	$(PY) -m mintex.report runs/smoke
 
 # Per-solver benchmarks whose printed figures are quoted in the README.

@@ -79,6 +79,7 @@ class ConditionedConfig:
     warm_grid: int = 201  # fast-marching grid points per axis
     min_separation: float = 1.0  # metres: training conditions closer than this are redrawn
     seed: int = 0
+    threads: int = 1  # torch CPU threads (0 = torch default); more only contend on small networks
     dtype: str = "float32"  # float64 doubles the training time for no visible gain
     n_out: int = 101  # points per answered trajectory (the evaluator splines them)
     retime: bool = True  # re-time answers by arc length (exact kinematics)
@@ -413,15 +414,20 @@ def _warm_start(model, kind, problem, goal, cfg, gen, device, dtype) -> dict:
 
 def train_model(kind: str, problem: Problem, cfg: ConditionedConfig, goal=None, progress=None, device=None):
     """Train a conditioned model; returns (model, info).  ``progress(step, log)`` is called every 10 steps."""
-    import torch
+    from mintex.pinn.networks import cpu_threads, default_device
 
-    from mintex.pinn.networks import default_device
+    device = device or default_device()
+    with cpu_threads(cfg.threads, device):
+        return _train_model(kind, problem, cfg, goal, progress, device)
+
+
+def _train_model(kind, problem, cfg, goal, progress, device):
+    import torch
 
     if kind not in ("x0", "pair"):
         raise ValueError(f"kind {kind!r}: x0 or pair")
     if kind == "x0" and goal is None:
         goal = problem.goal
-    device = device or default_device()
     dtype = getattr(torch, cfg.dtype)
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed + 1)

@@ -14,6 +14,8 @@ normalized (workspace coordinates scaled to about [-1, 1]).
 
 from __future__ import annotations
 
+import contextlib
+
 import torch
 from torch import nn
 
@@ -70,6 +72,22 @@ class CostateNet(nn.Module):
 
     def forward(self, z: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
         return self.body(torch.cat([z, tau], -1))
+
+
+@contextlib.contextmanager
+def cpu_threads(n: int, device=None):
+    """Use ``n`` torch CPU threads inside the block (0: leave torch's default), then restore.
+
+    Small networks are per-operation-overhead bound: on a loaded 2-core machine the default
+    thread pool contends with other processes and was measured 10x slower than 1 thread."""
+    old = torch.get_num_threads()
+    on_cpu = device is None or torch.device(device).type == "cpu"
+    if n and on_cpu:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
 
 
 def default_device() -> torch.device:

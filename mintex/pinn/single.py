@@ -10,8 +10,12 @@
   1. *path stage*, per initial detour: L-BFGS on the path's exposure
      J = int (lam + c(x, t)) |x'| / v dtau (t from the arc length), plus a penalty
      making |x'| uniform in tau (it does not change J, it only fixes tau = t / tf).
-     Of several initial detours the least-cost path is kept: the PMP conditions are
-     only necessary, so the PINN alone can settle on a worse extremal.
+     Of several initial detours the least-cost path *inside the workspace box* is kept
+     (the least-excursion one when none is): the PMP conditions are only necessary, so
+     the PINN alone can settle on a worse extremal.  A penalty ``w_workspace`` on the
+     squared distance of the collocation points outside the box (shrunk by
+     ``workspace_margin``) keeps the path inside: the workspace is a constraint of the
+     problem, and without it the cheapest detour often left the box.
   2. *PMP stage*: tf from the arc length, the heading / co-state network pre-fitted
      to the path (psi from x', p = -(lam + c - H_d) / v (cos psi, sin psi)), then
      L-BFGS on the PMP residuals L1-L7 with the path frozen (L8, L9 vanish by
@@ -36,8 +40,16 @@ from torch import nn
 from torch.func import jvp
 
 from mintex import threat
-from mintex.pinn.losses import TERM_NAMES, Annealer, paper_weights, pmp_terms, weighted_sum
-from mintex.pinn.networks import CostateNet, StateNet, default_device, mlp, mlp_tangent
+from mintex.pinn.losses import (
+    TERM_NAMES,
+    Annealer,
+    paper_weights,
+    pmp_terms,
+    weighted_sum,
+    workspace_excursion,
+    workspace_penalty,
+)
+from mintex.pinn.networks import CostateNet, StateNet, cpu_threads, default_device, mlp, mlp_tangent
 from mintex.problem import Problem
 from mintex.residuals import desired_hamiltonian
 
@@ -68,6 +80,8 @@ class PaperConfig:
     curve: str = ""  # CSV file for the per-epoch training curve (every loss term); "" = none
     n_out: int = 512  # trajectory samples returned (uniform in tau)
     threads: int = THREADS  # torch CPU threads while training (restored after)
+    w_workspace: float = 0.0  # weight of the workspace-box penalty; 0 = off, as in the paper (it has none)
+    workspace_margin: float = 0.03  # m: the penalty acts from this far inside the box edges
 
 
 @dataclass
@@ -98,6 +112,12 @@ class FastConfig:
     curve: str = ""  # CSV file for the training curve (every loss term); "" = none
     n_out: int = 512  # trajectory samples returned (uniform in tau)
     threads: int = THREADS  # torch CPU threads while training (restored after)
+    w_workspace: float = 100.0  # weight of mean(excess^2) (m^2) outside the shrunk box in the path stages:
+    #   large against J / J_line = O(1), so converged paths end a few mm past the margin below at most;
+    #   1e3 was measured to stiffen the batched path stage (worse extrema on some pairs)
+    workspace_margin: float = 0.03  # m: the penalty acts from this far inside the box edges, so that the
+    #   replay of psi (which drifts a few cm where the path runs along an edge) stays inside too
+    workspace_tol: float = 0.02  # m: after the path stage a candidate counts as inside up to this excursion
 
 
 @dataclass
@@ -249,9 +269,11 @@ def train_paper(problem: Problem, cfg: PaperConfig) -> TrainResult:
             for g in opt.param_groups:
                 g["lr"] = cfg.lr / decay
         opt.zero_grad()
-        terms, _ = _paper_terms(problem, model, tau)
+        terms, out = _paper_terms(problem, model, tau)
         w = annealer.update(terms, params) if annealer else weights
         loss = weighted_sum(terms, w) + cfg.l2 * sum((p ** 2).sum() for p in costate_w)
+        if cfg.w_workspace:  # optional, not in the paper
+            loss = loss + cfg.w_workspace * workspace_penalty(problem, out[0], out[1], cfg.workspace_margin)
         if not torch.isfinite(loss):
             break
         loss.backward()
@@ -438,7 +460,8 @@ def _shapes(cfg) -> list[tuple[float, float]]:
 def _path_stage(problem, cfg, models, tau, history, t0):
     """All initial detours at once: bulge preset, then L-BFGS on exposure + uniformity.
 
-    Returns (J per detour (K,), iterations); the best copy is loaded by the caller."""
+    Returns (J per detour (K,), excursion outside the box per detour (K,), stack, iterations);
+    the best copy is loaded by the caller."""
     m0 = models[0]
     nx, ny = -m0.d[1] / m0.scale, m0.d[0] / m0.scale
     shapes = _shapes(cfg)
@@ -472,14 +495,18 @@ def _path_stage(problem, cfg, models, tau, history, t0):
         n, dn = stack(2 * tau - 1, torch.full_like(tau, 2.0))  # (K, N, 2), ds/dtau = 2
         x = x0 + tau * d + bulge * n
         dx = d + (1 - 2 * tau) * m0.scale * n + bulge * dn
-        return path_cost(problem, tau[:, 0], x, dx)
+        J, speed, _ = path_cost(problem, tau[:, 0], x, dx)
+        return J, speed, x
 
     def closure():
         for p in params:
             p.grad = None
-        J, speed, _ = paths()
+        J, speed, x = paths()
         uniform = ((speed / speed.mean(-1, keepdim=True) - 1) ** 2).mean(-1)  # (K,)
         loss = (J / j_line + cfg.uniform_weight * uniform).sum()
+        if cfg.w_workspace:
+            loss = loss + cfg.w_workspace * workspace_penalty(problem, x[..., 0], x[..., 1],
+                                                              cfg.workspace_margin).sum()
         loss.backward()
         history.append({"step": len(history) + 1, "stage": "path", "total": float(loss.detach()),
                         "time_s": time.perf_counter() - t0, "L10": float(J.detach().min())})
@@ -487,8 +514,9 @@ def _path_stage(problem, cfg, models, tau, history, t0):
 
     it = _lbfgs(params, closure, cfg.path_iters)
     with torch.no_grad():
-        J, _, _ = paths()
-    return J, stack, it
+        J, _, x = paths()
+        exc = workspace_excursion(problem, x[..., 0], x[..., 1])
+    return J, exc, stack, it
 
 
 def _refine_path(problem, cfg, model, tau, history, t0):
@@ -499,8 +527,11 @@ def _refine_path(problem, cfg, model, tau, history, t0):
     def closure():
         for p in params:
             p.grad = None
-        J, speed, _ = path_cost(problem, tau[:, 0], *model.position_rate(tau))
+        x, dx = model.position_rate(tau)
+        J, speed, _ = path_cost(problem, tau[:, 0], x, dx)
         loss = J / j_line + cfg.uniform_weight * ((speed / speed.mean() - 1) ** 2).mean()
+        if cfg.w_workspace:
+            loss = loss + cfg.w_workspace * workspace_penalty(problem, x[:, 0], x[:, 1], cfg.workspace_margin)
         loss.backward()
         history.append({"step": len(history) + 1, "stage": "path-refine", "total": float(loss.detach()),
                         "time_s": time.perf_counter() - t0, "L10": float(J.detach())})
@@ -538,10 +569,15 @@ def train_fast(problem: Problem, cfg: FastConfig) -> TrainResult:
     for k in range(len(shapes)):
         torch.manual_seed(cfg.seed + k)
         models.append(FastModel(problem, cfg, tf_line).to(dev, dtype))
-    Js, stack, it = _path_stage(problem, cfg, models, tau, history, t0)
+    Js, exc, stack, it = _path_stage(problem, cfg, models, tau, history, t0)
     steps += it
     Js = torch.where(torch.isfinite(Js), Js, torch.full_like(Js, math.inf))
-    k = int(torch.argmin(Js))
+    exc = torch.where(torch.isfinite(Js) & torch.isfinite(exc), exc, torch.full_like(exc, math.inf))
+    inside = exc <= cfg.workspace_tol
+    if bool(inside.any()):  # the cheapest candidate inside the box
+        k = int(torch.argmin(torch.where(inside, Js, torch.full_like(Js, math.inf))))
+    else:  # none inside: the least excursion
+        k = int(torch.argmin(exc))
     if not math.isfinite(float(Js[k])):
         raise FloatingPointError("every initial detour diverged in the path stage")
     J_path, model, detour = float(Js[k]), models[k], list(shapes[k])
@@ -550,6 +586,9 @@ def train_fast(problem: Problem, cfg: FastConfig) -> TrainResult:
         steps += _refine_path(problem, cfg, model, tau, history, t0)
         with torch.no_grad():
             J_path = float(path_cost(problem, tau[:, 0], *model.position_rate(tau))[0])
+    with torch.no_grad():
+        xk = model.position(tau)
+        exc_path = float(workspace_excursion(problem, xk[:, 0], xk[:, 1]))
     # Stage 2a: tf, heading and co-states from the path.
     with torch.no_grad():
         x, dx = model.position_rate(tau)
@@ -581,12 +620,16 @@ def train_fast(problem: Problem, cfg: FastConfig) -> TrainResult:
             history.append({"step": len(history) + 1, "stage": "adam", "total": float(loss.detach()),
                             "time_s": time.perf_counter() - t0, **_floats(terms)})
 
-    def pmp_closure(ps, stage, weights):
+    def pmp_closure(ps, stage, weights, box=False):
         def closure():
             for p in ps:
                 p.grad = None
             terms = _fast_terms(problem, model, tau)
             loss = weighted_sum(terms, weights)
+            if box and cfg.w_workspace:  # the path moves in this stage: keep it in the box
+                xb = model.position(tau)
+                loss = loss + cfg.w_workspace * workspace_penalty(problem, xb[:, 0], xb[:, 1],
+                                                                  cfg.workspace_margin)
             loss.backward()
             history.append({"step": len(history) + 1, "stage": stage, "total": float(loss.detach()),
                             "time_s": time.perf_counter() - t0, **_floats(terms)})
@@ -599,24 +642,19 @@ def train_fast(problem: Problem, cfg: FastConfig) -> TrainResult:
         head_w = {**weights, "L10": 0.0}
         steps += _lbfgs(head, pmp_closure(head, "lbfgs-head", head_w), cfg.head_iters, cfg.tol)
     if cfg.pmp_iters:
-        steps += _lbfgs(params, pmp_closure(params, "lbfgs", weights), cfg.pmp_iters, cfg.tol)
+        steps += _lbfgs(params, pmp_closure(params, "lbfgs", weights, box=True), cfg.pmp_iters, cfg.tol)
     train_time = time.perf_counter() - t0
     terms = _floats(_fast_terms(problem, model, tau))
     write_curve(cfg.curve, history)
     res = _sample(problem, model, cfg.n_out, dtype, dev, grad=False)
     pmp_ok = all(math.isfinite(v) for v in terms.values())
     info = {"path_cost": J_path, "detour": detour, "path_costs": [float(j) for j in Js],
-            "weights": weights}
+            "path_excursions": [float(e) for e in exc], "path_excursion": exc_path, "weights": weights}
     return TrainResult(*res, epochs=steps, converged=pmp_ok, train_time_s=train_time,
                        terms=terms, history=history, info=info)
 
 
 def train(problem: Problem, preset: str, cfg) -> TrainResult:
     """Train with the preset's recipe (``paper`` or ``fast``/``smoke``)."""
-    old = torch.get_num_threads()
-    if cfg.threads and _device(cfg).type == "cpu":
-        torch.set_num_threads(cfg.threads)
-    try:
+    with cpu_threads(cfg.threads, _device(cfg)):
         return train_paper(problem, cfg) if preset == "paper" else train_fast(problem, cfg)
-    finally:
-        torch.set_num_threads(old)
