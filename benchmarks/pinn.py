@@ -11,9 +11,13 @@ with time.perf_counter); the comparison solver (``reference`` when available, el
 by endpoints.  Every trajectory is scored by :func:`mintex.evaluate.score`.
 
 Printed per pair: training time, epochs, J_pinn, J_ref, delta = (J_pinn - J_ref) / J_ref,
-replayed terminal miss; then the summary: median training time, mean / median / max
-delta (pairs where both are feasible), median miss, and the unweighted L1-L9 means
-beside the paper's Table II (``mintex/data/paper_results.json``).
+replayed terminal miss, workspace excursion (metres the path or its replay leaves the
+box); then the summary: median training time, mean / median / max delta (pairs where
+both are feasible: miss <= 0.05 m and excursion <= 0.05 m), the feasible count with the
+pairs failing on miss and on excursion, median miss, and the unweighted L1-L9 means
+beside the paper's Table II (``mintex/data/paper_results.json``).  Cached comparison
+results from before the evaluator checked the workspace carry no excursion; those are
+shown as unknown (nan) and their cached ``feasible`` (miss only) is used.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mintex import solvers  # noqa: E402
 from mintex.cli import parse_options  # noqa: E402
-from mintex.evaluate import score  # noqa: E402
+from mintex.evaluate import MISS_TOL, score  # noqa: E402
 from mintex.io import atomic_write_json  # noqa: E402
 from mintex.pairs import sample_pairs  # noqa: E402
 from mintex.presets import paper_problem, paper_results  # noqa: E402
@@ -79,7 +83,8 @@ def reference_costs(name, base, pairs, timeout, cache_path) -> list[dict]:
                 prob = base.with_endpoints(tuple(s), tuple(g))
                 res, wall = worker.solve(prob, timeout)
                 ev = score(prob, res)
-                cache[key] = {"cost": ev.cost, "feasible": ev.feasible, "wall_s": wall, "status": res.status}
+                cache[key] = {"cost": ev.cost, "feasible": ev.feasible, "wall_s": wall, "status": res.status,
+                              "excursion": ev.workspace_excursion}
                 if cache_path:
                     atomic_write_json(cache_path, cache)
             out.append(cache[key])
@@ -108,7 +113,7 @@ def main(argv=None) -> int:
     print(f"pinn build {time.perf_counter() - t0:.2f} s; config {json.dumps(solver.config())}", flush=True)
     rows = []
     print(f"{'k':>3} {'train_s':>8} {'cpu_s':>7} {'epochs':>6} {'J_pinn':>9} {'J_ref':>9} {'delta':>9} "
-          f"{'miss_m':>8}")
+          f"{'miss_m':>8} {'excur_m':>8} {'ref_exc':>8}")
     for k, ((s, g), ref) in enumerate(zip(pairs, refs)):
         prob = base.with_endpoints(tuple(s), tuple(g))
         t0, c0 = time.perf_counter(), time.process_time()
@@ -122,9 +127,12 @@ def main(argv=None) -> int:
         rows.append({"k": k, "start": list(s), "goal": list(g), "status": out.status, "train_s": wall,
                      "train_cpu_s": cpu, "epochs": out.iterations, "cost": ev.cost, "ref_cost": ref["cost"],
                      "delta": delta, "delta_best": delta_best, "miss": ev.terminal_miss,
-                     "feasible": ev.feasible, "residuals": ev.residuals, "ref_wall_s": ref["wall_s"]})
+                     "feasible": ev.feasible, "excursion": ev.workspace_excursion,
+                     "ref_excursion": ref.get("excursion", float("nan")), "ref_feasible": ref["feasible"],
+                     "residuals": ev.residuals, "ref_wall_s": ref["wall_s"]})
         print(f"{k:3d} {wall:8.1f} {cpu:7.1f} {out.iterations or 0:6d} {ev.cost:9.5f} {ref['cost']:9.5f} "
-              f"{delta:9.2e} {ev.terminal_miss:8.4f}", flush=True)
+              f"{delta:9.2e} {ev.terminal_miss:8.4f} {ev.workspace_excursion:8.4f} "
+              f"{ref.get('excursion', float('nan')):8.4f}", flush=True)
     summary = summarize(rows, kind)
     print_summary(summary, kind)
     if args.json:
@@ -146,6 +154,10 @@ def summarize(rows, kind) -> dict:
             "ref_beaten": int(np.sum(d < -1e-5)),
             "compared": int(np.isfinite(d).sum()), "pairs": len(rows),
             "feasible": int(sum(r["feasible"] for r in rows)),
+            "miss_fail": int(sum(not (r["miss"] <= MISS_TOL) for r in rows)),
+            "excursion_fail": int(sum(not (r["excursion"] <= MISS_TOL) for r in rows)),
+            "excursion_max": float(np.nanmax([r["excursion"] for r in rows])),
+            "ref_feasible": int(sum(bool(r["ref_feasible"]) for r in rows)),
             "miss_median": float(np.nanmedian([r["miss"] for r in rows])),
             "residual_means": res,
             "ref_wall_s_median": float(np.median([r["ref_wall_s"] for r in rows]))}
@@ -160,7 +172,11 @@ def print_summary(s, kind) -> None:
           f"over {s['compared']}/{s['pairs']} pairs (paper static mean 0.094)")
     print(f"delta against the best known cost (min of both): mean {s['delta_best_mean']:.2e}; "
           f"pinn below the comparison solver by > 1e-5 on {s['ref_beaten']} pairs")
-    print(f"feasible {s['feasible']}/{s['pairs']}; terminal miss median {s['miss_median']:.4f} m")
+    print(f"feasible (miss <= {MISS_TOL} m and workspace excursion <= {MISS_TOL} m) {s['feasible']}/{s['pairs']} "
+          f"(miss too large on {s['miss_fail']}, outside the workspace on {s['excursion_fail']}; "
+          f"max excursion {s['excursion_max']:.4f} m); "
+          f"comparison solver feasible {s['ref_feasible']}/{s['pairs']}")
+    print(f"terminal miss median {s['miss_median']:.4f} m")
     print(f"{'term':>5} {'mean':>10} {'paper':>10} {'below':>6}")
     for k in LOSS_NAMES:
         p = table.get(k)

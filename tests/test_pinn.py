@@ -103,6 +103,38 @@ def test_least_cost_detour_is_kept():
     assert np.abs(res.x[:, 1]).max() > 1.0  # it went round the peak
 
 
+def _edge_problem() -> Problem:
+    # start and goal 1 m below the top edge, a peak between them below their line: the
+    # cheapest way round it leaves the [-15, 15]^2 box over the top
+    from mintex.problem import RBF
+
+    peak = RBF(2.0, (0.0, 11.5), ((0.3, 0.0), (0.0, 0.3)))
+    return Problem(((-15.0, 15.0), (-15.0, 15.0)), V, 0.0, Field("static", (peak,), 1.0, 5.0),
+                   (-8.0, 14.0), (8.0, 14.0))
+
+
+EDGE_OPTS = {"s_detours": [], "path_iters": 80, "refine_iters": 40, "head_iters": 60, "n_points": 128,
+             "width": 16}
+
+
+def test_fast_path_stays_inside_the_workspace():
+    prob = _edge_problem()
+    res = train(prob, "fast", make_config("fast", {**EDGE_OPTS, "detours": [0.0, 0.4, -0.4]}))
+    ev = evaluate(prob, Trajectory(res.t, res.x, res.psi, res.p))
+    assert ev.workspace_excursion <= 0.05 and ev.feasible
+    assert res.x[:, 1].max() < 15.0 + 5e-3  # the path itself within a few mm
+    assert res.x[:, 1].max() > 14.5  # it went over the peak along the edge, not the long way below
+    # without the penalty the path leaves the box (so the check above can fail) ...
+    out = train(prob, "fast", make_config("fast", {**EDGE_OPTS, "detours": [0.0, 0.4], "w_workspace": 0.0}))
+    assert evaluate(prob, Trajectory(out.t, out.x, out.psi, out.p)).workspace_excursion > 0.5
+    # ... and the selection alone keeps the cheapest candidate inside the box, not the cheapest overall
+    sel = train(prob, "fast", make_config("fast", {**EDGE_OPTS, "detours": [0.0, 0.4, -0.4], "w_workspace": 0.0,
+                                                   "refine_iters": 0, "head_iters": 0}))
+    costs, exc = sel.info["path_costs"], sel.info["path_excursions"]
+    assert min(costs) < min(c for c, e in zip(costs, exc) if e <= 0.005)  # a cheaper path outside exists
+    assert sel.info["detour"] == [-0.4, 0.0] and exc[2] <= 0.005
+
+
 def test_paper_preset_logs_every_term(tmp_path):
     prob = paper_problem("paper-static")
     curve = tmp_path / "curve.csv"
@@ -131,6 +163,7 @@ def test_options_are_checked_and_config_is_resolved():
     s = cls(prob)
     assert s.preset == "fast" and s.config()["dtype"] == "float64" and s.config()["preset"] == "fast"
     assert cls(prob, "paper", {"seed": 4}).config()["seed"] == 4
+    assert s.config()["w_workspace"] > 0 and cls(prob, "paper").config()["w_workspace"] == 0  # paper: off
     with pytest.raises(ValueError, match="unknown"):
         cls(prob, "fast", {"epochs": 3})  # an option of the paper preset only
     with pytest.raises(ValueError, match="expected int"):

@@ -10,6 +10,9 @@ the chain rule from forward-mode derivatives (the ``fast`` preset).
   w_L2 = 0 for time-varying fields; the paper gives no weight for L10 (unit default).
 - :func:`pmp_terms`: named L1-L10 from (tau, tf, x, psi, p) and their tau-derivatives.
 - :func:`weighted_sum`: the weighted total (weighting happens only here).
+- :func:`workspace_penalty` / :func:`workspace_excess`: how far collocation points
+  lie outside the workspace box (a constraint of the problem, not a PMP condition;
+  the paper has no such term).
 - :class:`Annealer`: the learning-rate annealing of the paper (Bischof and Kraus
   2021), lambda_k <- alpha lambda_k + (1 - alpha) max|grad L_ref| / mean|grad L_k|.
 """
@@ -64,6 +67,28 @@ def weighted_sum(terms: dict[str, torch.Tensor], weights: dict[str, float]) -> t
         if w:
             total = total + w * terms[k]
     return total
+
+
+def workspace_excess(problem: Problem, x1, x2, margin: float = 0.0):
+    """Per point (..., N): distance outside the workspace box shrunk by ``margin`` per side
+    (per coordinate relu(a + margin - x) + relu(x - b + margin); 0 inside)."""
+    (a, b), (c, d) = problem.workspace
+    r = torch.relu
+    e1 = r(a + margin - x1) + r(x1 - (b - margin))
+    e2 = r(c + margin - x2) + r(x2 - (d - margin))
+    return e1, e2
+
+
+def workspace_penalty(problem: Problem, x1, x2, margin: float = 0.0):
+    """mean over the points of excess_1^2 + excess_2^2 (m^2), reduced over the last axis (..., N) -> (...)."""
+    e1, e2 = workspace_excess(problem, x1, x2, margin)
+    return (e1 ** 2 + e2 ** 2).mean(-1)
+
+
+def workspace_excursion(problem: Problem, x1, x2):
+    """Largest distance (m) of the points outside the box, over the last axis: (..., N) -> (...)."""
+    e1, e2 = workspace_excess(problem, x1, x2)
+    return torch.sqrt(e1 ** 2 + e2 ** 2).amax(-1)
 
 
 class Annealer:
