@@ -98,15 +98,6 @@ class Collocation(Solver):
         return {"preset": self.preset, **asdict(self.cfg)}
 
     def solve(self, problem: Problem) -> SolverOutput:
-        cpu = time.process_time()
-        try:
-            out = self._solve(problem)
-        except Exception as exc:  # noqa: BLE001 - never raise on a bad pair
-            out = SolverOutput.failed(f"collocation error: {type(exc).__name__}: {exc}"[:300])
-        out.info["cpu_s"] = time.process_time() - cpu  # CPU seconds of this process (load-independent)
-        return out
-
-    def _solve(self, problem: Problem) -> SolverOutput:
         from baselines import _nlp
 
         cfg = self.cfg

@@ -21,7 +21,6 @@ reference, not a certified one (``info["certified"] = False``).
 
 from __future__ import annotations
 
-import time
 from dataclasses import asdict, dataclass, fields
 
 from mintex.problem import Problem
@@ -84,15 +83,6 @@ class Reference(Solver):
         return {"preset": self.preset, **asdict(self.cfg)}
 
     def solve(self, problem: Problem) -> SolverOutput:
-        cpu = time.process_time()
-        try:
-            out = self._solve(problem)
-        except Exception as exc:  # noqa: BLE001 - never raise on a bad pair
-            out = SolverOutput.failed(f"reference error: {type(exc).__name__}: {exc}"[:300])
-        out.info["cpu_s"] = time.process_time() - cpu  # CPU seconds of this process (load-independent)
-        return out
-
-    def _solve(self, problem: Problem) -> SolverOutput:
         import numpy as np
 
         from baselines import _eikonal, _nlp

@@ -9,7 +9,7 @@ child comes back as ``failed``.  The next solve restarts the worker (and rebuild
     with SolverWorker("collocation", problem, preset=None, options={}) as w:
         out, wall = w.solve(problem, timeout=30)
 
-Only the ``solver.solve`` call is timed (in the child); the build is timed separately.
+Only the ``solver.run`` (solve) call is timed (in the child); the build is timed separately.
 """
 
 from __future__ import annotations
@@ -50,8 +50,8 @@ def _child(conn, name, problem, preset, options):  # pragma: no cover - runs in 
         prob = msg[1]
         t0 = time.perf_counter()
         try:
-            out = solver.solve(prob)
-        except BaseException as exc:  # noqa: BLE001 - a raising solver is a failed row
+            out = solver.run(prob)
+        except BaseException as exc:  # noqa: BLE001 - SystemExit & co. in a solver: a failed row
             out = SolverOutput.failed(f"{type(exc).__name__}: {exc}"[:500],
                                       traceback=traceback.format_exc()[-2000:])
         conn.send(("result", out, time.perf_counter() - t0))

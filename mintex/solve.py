@@ -74,10 +74,7 @@ def run_solver(cls, problem: Problem, preset, options, timeout=None):
         return SolverOutput.failed(f"build failed: {type(exc).__name__}: {exc}"), 0.0, 0.0
     build = time.perf_counter() - t0
     t0 = time.perf_counter()
-    try:
-        out = solver.solve(problem)
-    except Exception as exc:  # noqa: BLE001
-        out = SolverOutput.failed(f"{type(exc).__name__}: {exc}")
+    out = solver.run(problem)
     return out, build, time.perf_counter() - t0
 
 

@@ -30,6 +30,8 @@ import importlib
 import importlib.util
 import os
 import pkgutil
+import time
+import traceback
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -67,6 +69,19 @@ class Solver:
 
     def solve(self, problem: Problem) -> SolverOutput:  # pragma: no cover - interface
         raise NotImplementedError
+
+    def run(self, problem: Problem) -> SolverOutput:
+        """``solve`` with the contract enforced, as every runner calls it: an exception becomes a
+        ``failed`` output, and ``info["cpu_s"]`` records this process's CPU seconds for the solve
+        (load-independent; a solver whose work runs in child processes may set its own)."""
+        cpu = time.process_time()
+        try:
+            out = self.solve(problem)
+        except Exception as exc:  # noqa: BLE001 - a raising solver is a failed row, never a crash
+            out = SolverOutput.failed(f"{type(exc).__name__}: {exc}"[:500],
+                                      traceback=traceback.format_exc()[-2000:])
+        out.info.setdefault("cpu_s", time.process_time() - cpu)
+        return out
 
     def config(self) -> dict:
         """The fully resolved configuration (stored next to results)."""

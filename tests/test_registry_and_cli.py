@@ -39,11 +39,12 @@ def test_every_registered_solver_solves_a_tiny_problem(name):
     assert cls.name and cls.description and cls.handles
     preset = "smoke" if "smoke" in cls.presets else None
     solver = cls(TINY, preset, {})
-    out = solver.solve(TINY)
+    out = solver.run(TINY)  # what every runner calls: solve() with the contract enforced
     ev = score(TINY, out)
     assert out.status == "ok", out.message
     assert np.isfinite(ev.cost) and np.isfinite(ev.terminal_miss)
     assert set(ev.residuals) == {f"L{k}" for k in range(1, 10)}
+    assert out.info["cpu_s"] >= 0
     # Lower bound: no path is shorter than the straight line and c >= base everywhere.
     assert ev.cost >= TINY.field.base * TINY.distance / TINY.speed - 1e-9
 
@@ -102,3 +103,16 @@ def test_invalid_input_exits_2_with_one_line(tmp_path, args, message):
     assert message in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
     assert r.stdout == ""
+
+
+def test_run_turns_an_exception_into_a_failed_output():
+    from mintex.solvers import Solver
+
+    class Raises(Solver):
+        name = "raises"
+
+        def solve(self, problem):
+            raise RuntimeError("boom")
+
+    out = Raises(TINY).run(TINY)
+    assert out.status == "failed" and "RuntimeError: boom" in out.message and "cpu_s" in out.info
