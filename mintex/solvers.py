@@ -19,9 +19,11 @@ reason* when a dependency is missing instead of breaking the listing.
 
 The construction is the one-time build (timed as ``build_time_s``); ``solve`` is the
 timed solve of one endpoint pair of the same field. Solvers never score
-themselves: :mod:`mintex.evaluate` does. Solvers are discovered from the modules of
-the ``baselines`` package, from ``mintex.pinn``, and ``mintex.pinn.conditioned``, from the ``mintex.solvers`` entry
-point group and from the modules named in ``$MINTEX_SOLVERS`` (comma separated).
+themselves: :mod:`mintex.evaluate` does. Runners call :meth:`Solver.run` (``solve``
+with exceptions turned into ``failed`` outputs and the CPU time recorded). Solvers are
+discovered from the modules of the ``baselines`` package, from ``mintex.pinn.solver`` and
+``mintex.pinn.conditioned``, from the ``mintex.solvers`` entry point group and from the
+modules named in ``$MINTEX_SOLVERS`` (comma separated).
 """
 
 from __future__ import annotations
