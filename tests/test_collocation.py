@@ -1,7 +1,6 @@
 """`collocation` (CasADi/Ipopt Hermite-Simpson) on problems with known answers, and its CLI behaviour."""
 
 import json
-import os
 import subprocess
 import sys
 
@@ -11,18 +10,11 @@ import pytest
 from mintex import solvers
 from mintex.evaluate import recover_costates, score
 from mintex.presets import paper_problem
-from mintex.problem import RBF, Field, Problem
 
 pytest.importorskip("casadi")
 pytest.importorskip("skfmm")
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-WS = ((-15.0, 15.0), (-15.0, 15.0))
-# Uniform field with lam > 0 and v != 10 so both enter the exact answer (lam + base) |xf - x0| / v.
-UNIFORM = Problem(WS, 2.0, 0.5, Field("static", (), 1.0, 5.0), (-6.0, -3.0), (7.0, 4.0))
-# One isotropic peak centred on the start-goal segment: two mirror-image optimal detours.
-PEAK = Problem(WS, 10.0, 0.0, Field("static", (RBF(1.0, (0.0, 0.0), ((0.25, 0.0), (0.0, 0.25))),), 1.0, 5.0),
-               (-8.0, 0.0), (8.0, 0.0))
+from tests.known_problems import PEAK, ROOT, UNIFORM  # noqa: E402
 
 
 def collocation(problem, **options):

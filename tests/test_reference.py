@@ -1,7 +1,6 @@
 """`reference`: fast-marching seed + collocation polish; agrees with `collocation` on known answers."""
 
 import json
-import os
 import subprocess
 import sys
 
@@ -11,16 +10,12 @@ import pytest
 from mintex import solvers
 from mintex.evaluate import score
 from mintex.presets import paper_problem
-from mintex.problem import RBF, Field, Problem
 
 pytest.importorskip("casadi")
 pytest.importorskip("skfmm")
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-WS = ((-15.0, 15.0), (-15.0, 15.0))
-UNIFORM = Problem(WS, 2.0, 0.5, Field("static", (), 1.0, 5.0), (-6.0, -3.0), (7.0, 4.0))
-PEAK = Problem(WS, 10.0, 0.0, Field("static", (RBF(1.0, (0.0, 0.0), ((0.25, 0.0), (0.0, 0.25))),), 1.0, 5.0),
-               (-8.0, 0.0), (8.0, 0.0))
+from tests.known_problems import PEAK, ROOT, UNIFORM  # noqa: E402
+
 SMALL = {"N_fine": 200, "fmm_grid": 301}  # lighter than the defaults, to keep the tests fast
 
 
