@@ -286,6 +286,17 @@ def _worker_for(spec: dict, solver: str):
     return _CACHE[key]
 
 
+def _cpu_seconds(out) -> float | None:
+    """The solver's CPU seconds for the solve (``info["cpu_s"]``, set by ``Solver.run``); None when
+    absent (a timeout, a crashed or skipped solve) or not a finite number."""
+    v = (out.info or {}).get("cpu_s")
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return None
+    return v if np.isfinite(v) else None
+
+
 def execute_task(spec: dict, trial: int, solver: str) -> dict:
     """Solve and score one (trial, solver); returns the row (without deltas), the
     trajectory arrays and the solver's resolved config/versions."""
@@ -314,6 +325,7 @@ def execute_task(spec: dict, trial: int, solver: str) -> dict:
             info = {"config": w.config, "versions": w.versions}
         from mintex.evaluate import Evaluation
 
+        cpu = _cpu_seconds(out)  # kept when the evaluator fails the row below
         try:
             ev = score(problem, out)
         except Exception as exc:  # noqa: BLE001 - a trajectory the evaluator chokes on is a failed row
@@ -326,10 +338,12 @@ def execute_task(spec: dict, trial: int, solver: str) -> dict:
         row = {
             "trial": trial, "solver": solver, "status": out.status, "message": str(out.message or "")[:500],
             "skipped": skipped, "cost": ev.cost, "cost_paper": ev.cost_paper, "replay_cost": ev.replay_cost,
-            "terminal_miss": ev.terminal_miss, "workspace_excursion": ev.workspace_excursion, "tf": ev.tf,
+            "flown_cost": ev.flown_cost, "terminal_miss": ev.terminal_miss,
+            "workspace_excursion": ev.workspace_excursion, "tf": ev.tf,
             "feasible": ev.feasible,
             "delta": None, "delta_paper": None, "delta_paper_vs": None, **ev.residuals,
-            "costate_source": ev.costate_source or None, "wall_time_s": wall, "build_time_s": build,
+            "costate_source": ev.costate_source or None, "wall_time_s": wall,
+            "cpu_s": cpu, "build_time_s": build,
             "iterations": out.iterations, "seed": spec["seed"], "preset": spec["resolved_presets"][solver],
             "start": list(start), "goal": list(goal), "parallel": spec["parallel"],
         }
@@ -537,8 +551,10 @@ def print_summary(rows, names, path) -> None:
         mine = [r for r in rows if r["solver"] == n]
         good = [r for r in mine if r["status"] == "ok" and r["feasible"]]
         walls = [r["wall_time_s"] for r in good if r["wall_time_s"] is not None]
+        cpus = [r["cpu_s"] for r in good if r.get("cpu_s") is not None]
         med = f"{np.median(walls):.3g} s" if walls else "-"
-        print(f"  {n:16s} ok+feasible {len(good)}/{len(mine)}  median wall {med}")
+        cpu = f"{np.median(cpus):.3g} s" if cpus else "-"
+        print(f"  {n:16s} ok+feasible {len(good)}/{len(mine)}  median wall {med}  median CPU {cpu}")
     print(f"report: python -m mintex.report {path}")
 
 

@@ -9,6 +9,11 @@ For a :class:`~mintex.trajectory.Trajectory` it computes
 - replay: psi(t) (unwrapped, cubic spline) integrated through the true kinematics
   from the start with DOP853 (rtol = atol = 1e-10): ``terminal_miss`` =
   ||x_replay(tf) - goal|| and ``replay_cost`` = J along the replayed path;
+- ``flown_cost``: ``replay_cost`` plus the cost of flying on from the replay's end
+  point straight to the goal at speed v (5-point Gauss-Legendre, at the times
+  tf .. tf + miss / v).  It is the cost of a path that really flies the dynamics and
+  really reaches the goal, so a coarse or inconsistent trajectory cannot look cheaper
+  than it is; every delta is computed on it (see :func:`relative_gaps`);
 - ``residuals``: the unweighted L1-L9 of :mod:`mintex.residuals` on 512 uniform tau
   points.  Co-states missing from the trajectory are recovered: static fields from
   H = 0 and dH/dpsi = 0, p = -(lam + c)/v (cos psi, sin psi); time-varying fields
@@ -20,7 +25,11 @@ For a :class:`~mintex.trajectory.Trajectory` it computes
 
 ``feasible`` is ``terminal_miss <= miss_tol`` and ``workspace_excursion <= miss_tol``;
 :func:`relative_gaps` turns the
-costs of several solvers on one problem into delta = (J - J_best) / J_best.
+flown costs of several solvers on one problem into delta = (J - J_best) / J_best.
+Why flown and not own cost: a solver's own samples need not obey the dynamics
+between them; Gekko's 61-node path with NODES = 3 scores ~1.7e-4 *below* the
+certified optimum on its own points (its replay misses by ~1.5 mm), and it would
+then set J_best for every other solver of the trial.
 """
 
 from __future__ import annotations
@@ -48,6 +57,7 @@ class Evaluation:
     cost: float = float("nan")
     cost_paper: float = float("nan")
     replay_cost: float = float("nan")
+    flown_cost: float = float("nan")
     terminal_miss: float = float("nan")
     tf: float = float("nan")
     workspace_excursion: float = float("nan")
@@ -108,6 +118,19 @@ def replay(problem: Problem, traj: Trajectory, dense: int = 0):
         ts = np.linspace(0.0, tf, dense)
         samples = np.column_stack([ts, sol.sol(ts)[:2].T])
     return miss, float(end[2]), samples
+
+
+def completion_cost(problem: Problem, end, t_end: float) -> float:
+    """J of the straight flight at speed v from ``end`` (reached at time ``t_end``) to the goal."""
+    end = np.asarray(end, dtype=float)
+    d = float(np.hypot(*(problem.xf - end)))
+    if d == 0.0:
+        return 0.0
+    dur = d / problem.speed
+    s = 0.5 * (_GL_NODES + 1.0)  # fractions of the segment
+    pts = end[None, :] + s[:, None] * (problem.xf - end)[None, :]
+    c = running_cost(problem, pts[:, 0], pts[:, 1], t_end + s * dur)
+    return float(0.5 * dur * np.sum(_GL_WEIGHTS * c))
 
 
 def workspace_excursion(problem: Problem, points: np.ndarray) -> float:
@@ -185,6 +208,8 @@ def evaluate(problem: Problem, traj: Trajectory | None, miss_tol: float = MISS_T
     ev.cost = trajectory_cost(problem, traj)
     ev.cost_paper = paper_cost(problem, traj)
     ev.terminal_miss, ev.replay_cost, replayed = replay(problem, traj, dense=2048)
+    if replayed is not None and np.isfinite(ev.replay_cost):
+        ev.flown_cost = ev.replay_cost + completion_cost(problem, replayed[-1, 1:], traj.tf)
     ev.residuals, ev.costate_source = residuals(problem, traj)
     dense = _spline(traj.t, traj.x)(np.linspace(0.0, traj.tf, 2048))
     pts = [traj.x, dense] + ([replayed[:, 1:]] if replayed is not None else [])
@@ -204,7 +229,8 @@ def score(problem: Problem, output: SolverOutput, miss_tol: float = MISS_TOL) ->
 
 def relative_gaps(costs, feasible, reference: float | None = None) -> np.ndarray:
     """delta_k = (J_k - J_best) / J_best with J_best the least feasible cost (and
-    ``reference`` when given); NaN where no feasible cost exists or J_k is NaN."""
+    ``reference`` when given); NaN where no feasible cost exists or J_k is NaN.
+    Pass flown costs (``Evaluation.flown_cost``): that is how every delta in mintex is defined."""
     costs = np.asarray(costs, dtype=float)
     ok = np.asarray(feasible, dtype=bool) & np.isfinite(costs)
     pool = list(costs[ok]) + ([reference] if reference is not None and np.isfinite(reference) else [])

@@ -34,12 +34,14 @@ from mintex.residuals import LOSS_NAMES
 
 # Keys of every row, in order (the CSV export flattens start/goal into start_x1 ...).
 ROW_KEYS = ("trial", "solver", "status", "message", "skipped", "cost", "cost_paper", "replay_cost",
-            "terminal_miss", "workspace_excursion", "tf", "feasible", "delta", "delta_paper", "delta_paper_vs",
+            "flown_cost", "terminal_miss", "workspace_excursion", "tf", "feasible", "delta", "delta_paper",
+            "delta_paper_vs",
             *LOSS_NAMES,
-            "costate_source", "wall_time_s", "build_time_s", "iterations", "seed", "preset",
+            "costate_source", "wall_time_s", "cpu_s", "build_time_s", "iterations", "seed", "preset",
             "start", "goal", "parallel")
-# Keys that depend on the machine's load, not on the solve (excluded when comparing runs).
-TIMING_KEYS = ("wall_time_s", "build_time_s", "parallel")
+# Keys that vary from run to run with the machine and its load, not with the solve (excluded
+# when comparing runs).  Rows written before cpu_s existed lack it; readers use row.get("cpu_s").
+TIMING_KEYS = ("wall_time_s", "cpu_s", "build_time_s", "parallel")
 # Whose right-Riemann cost is the paper's "analytic" cost for delta_paper (first present wins).
 DELTA_PAPER_BASELINES = ("reference", "shooting-gekko", "shooting-scipy", "collocation")
 
@@ -66,16 +68,21 @@ def _num(v) -> float:
 def add_deltas(rows: list[dict], baselines=DELTA_PAPER_BASELINES) -> list[dict]:
     """Fill delta and delta_paper of one trial's rows (in place; also returned).
 
-    delta = (cost - best) / best with best the least cost among the trial's feasible
-    ``ok`` rows; delta_paper = (cost_paper - base) / base with base the right-Riemann
-    cost of the first of ``baselines`` (default :data:`DELTA_PAPER_BASELINES`) that solved the trial feasibly
+    delta = (flown - best) / best with flown a row's ``flown_cost`` (the evaluator's cost of
+    flying its heading and then straight to the goal: see :mod:`mintex.evaluate`) and best the
+    least flown cost among the trial's feasible ``ok`` rows; delta_paper = (cost_paper - base) / base
+    with base the right-Riemann cost of the first of ``baselines`` (default
+    :data:`DELTA_PAPER_BASELINES`) that solved the trial feasibly
     (the paper's delta = (C_PINN - C_analytic) / C_analytic)."""
-    good = [r for r in rows if r["status"] == "ok" and r["feasible"] and r["cost"] is not None]
-    best = min((r["cost"] for r in good), default=None)
+    def flown(r):  # rows written before flown_cost existed fall back to their own cost
+        return r["flown_cost"] if "flown_cost" in r else r["cost"]
+
+    good = [r for r in rows if r["status"] == "ok" and r["feasible"] and flown(r) is not None]
+    best = min((flown(r) for r in good), default=None)
     base_row = next((r for name in baselines for r in good
                      if r["solver"] == name and r["cost_paper"] is not None), None)
     for r in rows:
-        r["delta"] = None if best is None or r["cost"] is None else clean((r["cost"] - best) / best)
+        r["delta"] = None if best is None or flown(r) is None else clean((flown(r) - best) / best)
         if base_row is None or r["cost_paper"] is None:
             r["delta_paper"], r["delta_paper_vs"] = None, None
         else:

@@ -82,7 +82,8 @@ def result_record(name, preset, out: SolverOutput, ev, build, wall) -> dict:
     return clean({
         "solver": name, "preset": preset, "status": out.status, "message": out.message,
         "cost": ev.cost, "cost_paper": ev.cost_paper, "replay_cost": ev.replay_cost,
-        "terminal_miss": ev.terminal_miss, "workspace_excursion": ev.workspace_excursion,
+        "flown_cost": ev.flown_cost, "terminal_miss": ev.terminal_miss,
+        "workspace_excursion": ev.workspace_excursion,
         "tf": ev.tf, "feasible": ev.feasible,
         "wall_time_s": wall, "build_time_s": build, "iterations": out.iterations,
         "residuals": ev.residuals, "costate_source": ev.costate_source,

@@ -21,7 +21,7 @@ if str(ROOT) not in sys.path:
 import tests.fake_solvers  # noqa: E402,F401 - registers the fake solvers in this process
 from mintex import compare, solvers  # noqa: E402
 from mintex.cli import run_main  # noqa: E402
-from mintex.runstore import RunStore, add_deltas, strip_timings  # noqa: E402
+from mintex.runstore import ROW_KEYS, RunStore, add_deltas, strip_timings  # noqa: E402
 from tests.fake_solvers import ARC_HALF_ANGLE  # noqa: E402
 
 LAM, BASE, SPEED = 0.0, 1.0, 10.0
@@ -115,9 +115,12 @@ def test_uniform_field_rows_have_known_costs(fake_run):
             gap = ARC_HALF_ANGLE / np.sin(ARC_HALF_ANGLE) - 1
             assert r["delta"] == pytest.approx(gap, rel=1e-6)
             assert r["delta_paper"] == pytest.approx(gap, rel=1e-6) and r["delta_paper_vs"] == "fake-line"
-        for k in ("cost_paper", "replay_cost", "terminal_miss", "tf", "wall_time_s", "build_time_s",
+        assert r["flown_cost"] == pytest.approx(r["replay_cost"], rel=1e-9)  # these fakes arrive exactly
+        for k in ("cost_paper", "replay_cost", "flown_cost", "terminal_miss", "tf", "wall_time_s", "cpu_s",
+                  "build_time_s",
                   "iterations", *[f"L{i}" for i in range(1, 10)]):
             assert r[k] is not None, k
+        assert list(r) == list(ROW_KEYS) and 0 <= r["cpu_s"] <= r["wall_time_s"] + 0.05
     assert min(r["wall_time_s"] for r in rows if r["solver"] == "fake-slow") >= 0.25
     store = RunStore(out)
     tr = store.load_trajectory(0, "fake-arc")
@@ -140,6 +143,15 @@ def test_add_deltas_uses_best_feasible_ok_row():
     assert rows[3]["delta_paper"] is None
 
 
+def test_add_deltas_is_on_flown_costs():
+    # "a" claims 1.9 on its own points but flies 2.1: the flown 2.0 of "reference" sets J_best.
+    rows = [{"solver": "a", "status": "ok", "feasible": True, "cost": 1.9, "flown_cost": 2.1, "cost_paper": 1.9},
+            {"solver": "reference", "status": "ok", "feasible": True, "cost": 2.0, "flown_cost": 2.0,
+             "cost_paper": 2.0}]
+    add_deltas(rows)
+    assert [r["delta"] for r in rows] == [pytest.approx(0.05), 0.0]
+
+
 # -- failures are rows ---------------------------------------------------------------------
 def test_hang_crash_die_skip_become_rows_and_run_goes_on(tmp_path, uniform):
     out = tmp_path / "fail"
@@ -154,10 +166,13 @@ def test_hang_crash_die_skip_become_rows_and_run_goes_on(tmp_path, uniform):
         assert rows[t, "fake-hang"]["wall_time_s"] >= 1.4
         crash = rows[t, "fake-crash"]
         assert crash["status"] == "failed" and "raised on purpose" in crash["message"]
+        assert crash["cpu_s"] is not None  # Solver.run timed the solve that raised
         assert rows[t, "fake-die"]["status"] == "failed" and "died" in rows[t, "fake-die"]["message"]
         assert "build failed" in rows[t, "fake-buildfail"]["message"]
         skip = rows[t, "fake-static"]
         assert skip["status"] == "failed" and skip["skipped"] and skip["message"].startswith("skipped:")
+        for s in ("fake-hang", "fake-die", "fake-buildfail", "fake-static"):  # no solve finished: no CPU time
+            assert rows[t, s]["cpu_s"] is None, s
         assert rows[t, "fake-line"]["status"] == "ok" and rows[t, "fake-line"]["delta"] == 0.0
 
 

@@ -41,6 +41,50 @@ def test_uniform_field_straight_line_exact_cost():
     assert ev.costate_source == "recovered"
 
 
+def test_flown_cost_completes_a_short_path_and_cannot_undercut_the_straight_line():
+    # Uniform field: every flyable path to the goal costs at least (lam + base) * distance / v.
+    prob = Problem(WS, 10.0, 0.5, Field("static", (), 2.0, 5.0), (-10.0, -10.0), (10.0, 8.0))
+    exact = 2.5 * prob.distance / 10.0
+    assert evaluate(prob, straight(prob)).flown_cost == pytest.approx(exact, rel=1e-9)
+    # A path that stops 0.03 m short (feasible within the miss tolerance) claims less than the
+    # optimum on its own points; its flown cost adds the last 0.03 m back.
+    short, f = straight(prob), 1 - 0.03 / prob.distance
+    short = Trajectory(short.t * f, prob.x0 + (short.x - prob.x0) * f, short.psi)
+    ev = evaluate(prob, short)
+    assert ev.feasible and ev.terminal_miss == pytest.approx(0.03, rel=1e-6)
+    assert ev.cost < exact * (1 - 1e-3)
+    assert ev.flown_cost == pytest.approx(exact, rel=1e-9)
+    # A path that flies faster than v between its samples (too short a tf for its points): its
+    # own cost is below the optimum; the replay falls short and the flown cost is honest again.
+    fast = straight(prob)
+    fast = Trajectory(fast.t * 0.99, fast.x, fast.psi)
+    ev = evaluate(prob, fast)
+    assert ev.cost == pytest.approx(0.99 * exact, rel=1e-9)
+    assert ev.flown_cost == pytest.approx(exact, rel=1e-9)
+
+
+def test_flown_cost_completion_uses_the_later_times_in_a_time_varying_field():
+    # A straight path cut short: its replay ends at its last sample; the completion is the cost
+    # of the rest of the line flown over [tf, tf + miss / v] (checked against scipy's quad).
+    from scipy.integrate import quad
+
+    prob = paper_problem("paper-time-varying")
+    traj = straight(prob, n=200)
+    cut = Trajectory(traj.t[:-20], traj.x[:-20], traj.psi[:-20])
+    ev = evaluate(prob, cut)
+    end, tf = cut.x[-1], cut.tf
+    u = (prob.xf - end) / np.linalg.norm(prob.xf - end)
+    gap = np.linalg.norm(prob.xf - end) / prob.speed
+
+    def c(t):
+        x = end + prob.speed * (t - tf) * u
+        return prob.lam + float(threat.value(prob.field, x[0], x[1], t))
+
+    expected = quad(c, tf, tf + gap, epsabs=1e-13)[0]
+    assert ev.flown_cost - ev.replay_cost == pytest.approx(expected, rel=1e-7)
+    assert expected > 0.0
+
+
 def test_cost_of_known_trajectory_matches_hand_computation():
     # A line through one isotropic peak: J = tf*base + scale*a0*sigma*sqrt(2 pi)/v * erf(L/(sigma sqrt 2)).
     sigma, a0, L, v = 1.5, 1.2, 6.0, 4.0
