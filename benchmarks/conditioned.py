@@ -15,19 +15,18 @@ child process, ``--timeout`` per solve).  Every trajectory is scored by
 
 - training time; batched and single-query time per trajectory; throughput of a
   batch of 1,000 queries (trajectories per second, best of 3);
-- delta = (J - J_ref) / J_ref over the queries the reference solved feasibly
-  (min / p10 / median / mean / p90 / max, fraction <= 0.05);
+- delta = (J - J_ref) / J_ref on flown costs (see :mod:`mintex.evaluate`) over the
+  queries the reference solved feasibly (min / p10 / median / mean / p90 / max, fraction <= 0.05);
 - the replayed terminal miss (median / p90 / max, fraction <= 0.05 m);
 - break-even number of queries = training time / (reference time per pair - query time).
 
-Reference results can be cached (``--reference-cache``) so a rerun does not solve them again.
+Reference results can be cached (``--reference-cache``) so a rerun does not solve them again
+(:mod:`benchmarks._reference`, shared with ``benchmarks/pinn.py``: one cache file can serve both).
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
 import sys
 import time
 from pathlib import Path
@@ -36,8 +35,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks._reference import pick_reference, ref_cost, reference_results  # noqa: E402
 from mintex import solvers  # noqa: E402
-from mintex.evaluate import evaluate, score  # noqa: E402
+from mintex.evaluate import evaluate  # noqa: E402
 from mintex.io import atomic_write_json, machine_info  # noqa: E402
 from mintex.pairs import sample_pairs  # noqa: E402
 from mintex.presets import paper_problem  # noqa: E402
@@ -64,18 +64,6 @@ def parse_args(argv=None):
     return ap.parse_args(argv)
 
 
-def pick_reference(name: str) -> str:
-    avail = solvers.available()
-    if name:
-        if name not in avail:
-            raise SystemExit(f"--reference {name}: not available (available: {', '.join(avail)})")
-        return name
-    for cand in ("reference", "collocation"):
-        if cand in avail:
-            return cand
-    raise SystemExit("no per-pair reference solver available (need reference or collocation)")
-
-
 def queries(kind: str, base, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     if kind == "pinn-pair":
         pairs = sample_pairs(base.workspace, n, seed=seed)
@@ -83,37 +71,6 @@ def queries(kind: str, base, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]
     pool = sample_pairs(base.workspace, 20 * n, seed=seed)[:, 0]
     starts = pool[np.hypot(*(pool - base.xf).T) >= X0_MIN_SEPARATION][:n]
     return starts, np.broadcast_to(base.xf, starts.shape).copy()
-
-
-def reference_results(name, base, starts, goals, timeout, cache_path) -> list[dict]:
-    """(cost, feasible, wall_s) per query from the per-pair solver (cached by endpoints)."""
-    from mintex.isolation import SolverWorker
-
-    cache = {}
-    if cache_path and Path(cache_path).is_file():
-        cache = json.loads(Path(cache_path).read_text())
-    field_key = hashlib.sha1(json.dumps(base.field.to_json(), sort_keys=True).encode()).hexdigest()[:10]
-    out, worker = [], None
-    try:
-        for k, (s, g) in enumerate(zip(starts, goals)):
-            key = f"{name}|{field_key}|{s[0]:.9g},{s[1]:.9g}|{g[0]:.9g},{g[1]:.9g}"
-            if key not in cache:
-                prob = base.with_endpoints(s, g)
-                if worker is None:
-                    worker = SolverWorker(name, prob, None, {}, build_timeout=max(timeout, 300))
-                    worker.start()
-                res, wall = worker.solve(prob, timeout)
-                ev = score(prob, res)
-                cache[key] = {"cost": ev.cost, "feasible": ev.feasible, "wall_s": wall, "status": res.status}
-                print(f"  {name} {k + 1}/{len(starts)}: J = {ev.cost:.5g} ({res.status}, {wall:.1f} s)",
-                      flush=True)
-                if cache_path:
-                    atomic_write_json(cache_path, cache)
-            out.append(cache[key])
-    finally:
-        if worker is not None:
-            worker.close()
-    return out
 
 
 def quantiles(a) -> dict:
@@ -165,16 +122,17 @@ def bench_one(name, args, base, ref_name) -> dict:
     throughput = THROUGHPUT_BATCH / best
 
     evs = [evaluate(base.with_endpoints(s, g), tr) for s, g, tr in zip(starts, goals, trajs)]
-    cost = np.array([e.cost for e in evs])
+    cost = np.array([e.flown_cost for e in evs])  # deltas on flown costs, as in the runner
     miss = np.array([e.terminal_miss for e in evs])
     (a, b), (c, d) = base.workspace
     lo, hi = np.array([a, c]), np.array([b, d])
     outside = np.array([float(np.max(np.maximum(tr.x - hi, lo - tr.x).clip(0))) for tr in trajs])
     print(f"reference: {ref_name} on {len(starts)} queries (timeout {args.timeout:g} s)", flush=True)
-    refs = reference_results(ref_name, base, starts, goals, args.timeout, args.reference_cache)
-    ref_cost = np.array([r["cost"] if r["feasible"] else np.nan for r in refs])
+    refs = reference_results(ref_name, base, starts, goals, args.timeout, args.reference_cache,
+                             exit_on_build_error=False, progress=True)
+    ref_costs = np.array([ref_cost(r) if r["feasible"] else np.nan for r in refs])
     ref_wall = np.array([r["wall_s"] for r in refs])
-    delta = (cost - ref_cost) / ref_cost
+    delta = (cost - ref_costs) / ref_costs
     query_s = batch_s / len(starts)
     ref_med = float(np.median(ref_wall))
     gain = ref_med - query_s
@@ -183,7 +141,7 @@ def bench_one(name, args, base, ref_name) -> dict:
         "solver": name, "field": args.field, "preset": args.preset, "seed": args.seed, "trials": len(starts),
         "config": solver.config(), "train_time_s": train_s, "batch_query_s_per_traj": query_s,
         "single_query_s_median": float(np.median(single)), "throughput_traj_per_s": throughput,
-        "reference": ref_name, "reference_solved": int(np.isfinite(ref_cost).sum()),
+        "reference": ref_name, "reference_solved": int(np.isfinite(ref_costs).sum()),
         "reference_time_s_median": ref_med, "delta": quantiles(delta),
         "delta_le_0.05": float(np.nanmean(delta[np.isfinite(delta)] <= 0.05)) if np.isfinite(delta).any()
         else float("nan"),
@@ -191,7 +149,7 @@ def bench_one(name, args, base, ref_name) -> dict:
         "outside_workspace_m": quantiles(outside), "breakeven_queries": breakeven,
         "torch_threads": torch.get_num_threads(),
         "per_query": [{"start": list(s), "goal": list(g), "cost": float(j), "ref_cost": float(r),
-                       "miss": float(m)} for s, g, j, r, m in zip(starts, goals, cost, ref_cost, miss)],
+                       "miss": float(m)} for s, g, j, r, m in zip(starts, goals, cost, ref_costs, miss)],
     }
     print(f"training time            {train_s:.1f} s")
     print(f"query time (batched)     {1e3 * query_s:.3f} ms/trajectory; single query median "

@@ -8,7 +8,8 @@ Pairs come from :func:`mintex.pairs.sample_pairs`.  The PINN is built once and
 trained per pair in this process (training time = the solve's wall time, measured
 with time.perf_counter); the comparison solver (``reference`` when available, else
 ``collocation``) runs in a killable child process, its results optionally cached
-by endpoints.  Every trajectory is scored by :func:`mintex.evaluate.score`.
+by endpoints (:mod:`benchmarks._reference`, shared with ``benchmarks/conditioned.py``).
+Every trajectory is scored by :func:`mintex.evaluate.score`.
 
 Printed per pair: training time, epochs, J_pinn, J_ref, delta = (J_pinn - J_ref) / J_ref,
 replayed terminal miss, workspace excursion (metres the path or its replay leaves the
@@ -23,7 +24,6 @@ shown as unknown (nan) and their cached ``feasible`` (miss only) is used.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 import time
@@ -33,6 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks._reference import pick_reference, ref_cost, reference_results  # noqa: E402
 from mintex import solvers  # noqa: E402
 from mintex.cli import parse_options  # noqa: E402
 from mintex.evaluate import MISS_TOL, score  # noqa: E402
@@ -57,43 +58,6 @@ def parse_args(argv=None):
     return ap.parse_args(argv)
 
 
-def pick_reference(name: str) -> str:
-    avail = solvers.available()
-    for cand in ([name] if name else ["reference", "collocation"]):
-        if cand in avail:
-            return cand
-    raise SystemExit(f"no comparison solver available (wanted {name or 'reference or collocation'})")
-
-
-def reference_costs(name, base, pairs, timeout, cache_path) -> list[dict]:
-    from mintex.isolation import SolverWorker
-
-    cache = json.loads(Path(cache_path).read_text()) if cache_path and Path(cache_path).is_file() else {}
-    out, worker = [], None
-    field_id = hashlib.sha1(json.dumps(base.field.to_json(), sort_keys=True).encode()).hexdigest()[:12]
-    try:
-        for s, g in pairs:
-            key = f"{name}|{field_id}|{s[0]:.9g},{s[1]:.9g},{g[0]:.9g},{g[1]:.9g}"
-            if key not in cache:
-                if worker is None:
-                    worker = SolverWorker(name, base, None, {}, build_timeout=timeout)
-                    worker.__enter__()
-                    if not worker.start():
-                        raise SystemExit(f"{name}: build failed: {worker.build_error}")
-                prob = base.with_endpoints(tuple(s), tuple(g))
-                res, wall = worker.solve(prob, timeout)
-                ev = score(prob, res)
-                cache[key] = {"cost": ev.cost, "feasible": ev.feasible, "wall_s": wall, "status": res.status,
-                              "excursion": ev.workspace_excursion}
-                if cache_path:
-                    atomic_write_json(cache_path, cache)
-            out.append(cache[key])
-    finally:
-        if worker is not None:
-            worker.__exit__(None, None, None)
-    return out
-
-
 def main(argv=None) -> int:
     args = parse_args(argv)
     import torch
@@ -106,7 +70,7 @@ def main(argv=None) -> int:
     ref_name = pick_reference(args.reference)
     print(f"field {args.field} ({kind}), {args.trials} pairs (seed {args.seed}); pinn preset {args.preset}; "
           f"comparison: {ref_name}", flush=True)
-    refs = reference_costs(ref_name, base, pairs, args.timeout, args.reference_cache)
+    refs = reference_results(ref_name, base, pairs[:, 0], pairs[:, 1], args.timeout, args.reference_cache)
     cls = solvers.get("pinn")
     t0 = time.perf_counter()
     solver = cls(base, args.preset, parse_options(args.option))
@@ -121,16 +85,18 @@ def main(argv=None) -> int:
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         ev = score(prob, out)
         ok = ev.feasible and ref["feasible"]
-        delta = (ev.cost - ref["cost"]) / ref["cost"] if ok else float("nan")
-        best = min(ev.cost, ref["cost"]) if ok else float("nan")
-        delta_best = (ev.cost - best) / best if ok else float("nan")  # against the best known cost
+        jr = ref_cost(ref)  # deltas on flown costs, as in the runner (mintex.evaluate)
+        delta = (ev.flown_cost - jr) / jr if ok else float("nan")
+        best = min(ev.flown_cost, jr) if ok else float("nan")
+        delta_best = (ev.flown_cost - best) / best if ok else float("nan")  # against the best known cost
         rows.append({"k": k, "start": list(s), "goal": list(g), "status": out.status, "train_s": wall,
-                     "train_cpu_s": cpu, "epochs": out.iterations, "cost": ev.cost, "ref_cost": ref["cost"],
+                     "train_cpu_s": cpu, "epochs": out.iterations, "cost": ev.cost, "flown_cost": ev.flown_cost,
+                     "ref_cost": jr,
                      "delta": delta, "delta_best": delta_best, "miss": ev.terminal_miss,
                      "feasible": ev.feasible, "excursion": ev.workspace_excursion,
                      "ref_excursion": ref.get("excursion", float("nan")), "ref_feasible": ref["feasible"],
                      "residuals": ev.residuals, "ref_wall_s": ref["wall_s"]})
-        print(f"{k:3d} {wall:8.1f} {cpu:7.1f} {out.iterations or 0:6d} {ev.cost:9.5f} {ref['cost']:9.5f} "
+        print(f"{k:3d} {wall:8.1f} {cpu:7.1f} {out.iterations or 0:6d} {ev.flown_cost:9.5f} {jr:9.5f} "
               f"{delta:9.2e} {ev.terminal_miss:8.4f} {ev.workspace_excursion:8.4f} "
               f"{ref.get('excursion', float('nan')):8.4f}", flush=True)
     summary = summarize(rows, kind)

@@ -10,25 +10,148 @@ child comes back as ``failed``.  The next solve restarts the worker (and rebuild
         out, wall = w.solve(problem, timeout=30)
 
 Only the ``solver.run`` (solve) call is timed (in the child); the build is timed separately.
+
+**The child dies with its parent.**  If the process that owns the worker dies (even by
+SIGKILL) the child goes too, mid-solve or not: on Linux it asks the kernel for SIGKILL when
+its parent dies (``prctl(PR_SET_PDEATHSIG)``, then checks ``os.getppid()`` in case the parent
+died before that call).  The kernel ties that signal to the parent *thread* that started the
+child, so a worker started outside the main thread (Dask runs tasks in threads), or where
+prctl is unavailable, polls ``os.getppid()`` from a daemon thread instead (every 0.5 s; it
+needs the GIL, so a solver that holds it in C code is stopped when it lets go).  A small
+guardian process in the child's process group waits for the child to exit, however it
+exits, then removes the child's temporary folder and kills the rest of the group
+(grandchildren such as Gekko's ``apm``) and itself.
+
+**Private temporary folder.**  Each child gets a fresh folder, made by the parent under
+the system temporary folder, as ``TMPDIR``/``TEMP``/``TMP`` and ``tempfile.tempdir``
+(Gekko's ``GEKKO(remote=False)`` writes its model there).  The parent removes it when the
+child has exited or been killed, so a killed solve leaves nothing behind in ``/tmp``.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import re
+import shutil
 import signal
+import subprocess
+import sys
+import tempfile
+import threading
 import time
 import traceback
 
 from mintex.problem import Problem
 from mintex.trajectory import SolverOutput
 
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+PARENT_POLL_S = 0.5  # how often the fallback watcher checks os.getppid()
 
-def _child(conn, name, problem, preset, options):  # pragma: no cover - runs in the child
+# The guardian: blocks on the read end of a pipe whose only write end the child holds, so
+# the read returns when the child exits (normally, by SIGKILL, by its parent's death ...);
+# then removes the child's temporary folder and SIGKILLs the child's process group (itself too).
+_GUARDIAN = """\
+import os, shutil, signal, sys
+fd, pgid, tmp = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+try:
+    while os.read(fd, 4096):
+        pass
+except OSError:
+    pass
+if tmp:
+    shutil.rmtree(tmp, ignore_errors=True)
+os.killpg(pgid, signal.SIGKILL)
+"""
+
+
+def _set_pdeathsig(sig: int) -> bool:  # pragma: no cover - runs in the child
+    """Ask the kernel to send ``sig`` to this process when its parent thread dies (Linux)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
+    except (OSError, AttributeError, TypeError):
+        return False
+
+
+def _remove_tree(path: str | None, tries: int = 5) -> None:
+    """Remove a folder, retrying briefly (a just-killed process may still finish a write)."""
+    if not path:
+        return
+    for i in range(tries):
+        shutil.rmtree(path, ignore_errors=True)
+        if not os.path.lexists(path):
+            return
+        time.sleep(0.05 * (i + 1))
+
+
+def _die(tmpdir: str | None, own_group: bool) -> None:  # pragma: no cover - runs in the child
+    """The parent is gone: remove the temporary folder, kill our process group, exit."""
+    _remove_tree(tmpdir, tries=2)
+    if own_group:
+        try:
+            os.killpg(os.getpid(), signal.SIGKILL)
+        except OSError:
+            pass
+    os._exit(1)
+
+
+def _watch_parent(parent_pid: int, tmpdir: str | None, own_group: bool) -> None:  # pragma: no cover
+    while True:
+        time.sleep(PARENT_POLL_S)
+        if os.getppid() != parent_pid:
+            _die(tmpdir, own_group)
+
+
+def _start_guardian(tmpdir: str | None):  # pragma: no cover - runs in the child
+    """Start the guardian process; returns (pipe write end, Popen) to hold until exit, or None."""
+    r, w = os.pipe()  # non-inheritable: no grandchild holds the write end
+    try:
+        proc = subprocess.Popen([sys.executable, "-I", "-S", "-c", _GUARDIAN, str(r), str(os.getpid()),
+                                 tmpdir or ""], pass_fds=(r,), stdin=subprocess.DEVNULL,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except (OSError, ValueError, TypeError):
+        os.close(w)
+        return None
+    finally:
+        os.close(r)
+    return w, proc
+
+
+def _use_tmpdir(path: str) -> None:  # pragma: no cover - runs in the child
+    for var in ("TMPDIR", "TEMP", "TMP"):
+        os.environ[var] = path
+    tempfile.tempdir = path
+
+
+def _tie_to_parent(parent_pid: int | None, use_prctl: bool, tmpdir: str | None):  # pragma: no cover
+    """Make this child (and its process group) die with its parent; see the module docstring.
+    Returns the guardian's handle, to be held for the child's lifetime."""
+    own_group = hasattr(os, "getpgrp") and os.getpgrp() == os.getpid()
+    guardian = _start_guardian(tmpdir) if own_group else None
+    if parent_pid is None:
+        return guardian
+    if not (use_prctl and _set_pdeathsig(signal.SIGKILL)):
+        threading.Thread(target=_watch_parent, args=(parent_pid, tmpdir, own_group), daemon=True,
+                         name="mintex-parent-watch").start()
+    if os.getppid() != parent_pid:  # the parent died before we could ask
+        _die(tmpdir, own_group)
+    return guardian
+
+
+def _child(conn, name, problem, preset, options, parent_pid=None, tmpdir=None,
+           use_prctl=True):  # pragma: no cover - runs in the child
     try:
         os.setsid()
     except OSError:
         pass
+    if tmpdir:
+        _use_tmpdir(tmpdir)
+    guardian = _tie_to_parent(parent_pid, use_prctl, tmpdir)  # noqa: F841 - held open until exit
     try:
         from mintex import solvers
 
@@ -71,6 +194,7 @@ class SolverWorker:
         self.build_error: str | None = None
         self.config: dict = {}
         self.versions: dict = {}
+        self.tmpdir: str | None = None  # the child's private temporary folder (while it runs)
 
     # -- lifecycle -------------------------------------------------------------------
     def start(self) -> bool:
@@ -78,8 +202,14 @@ class SolverWorker:
         self.close()
         ctx = mp.get_context("spawn")
         self.conn, child = ctx.Pipe()
+        safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", self.name)[:40]
+        self.tmpdir = tempfile.mkdtemp(prefix=f"mintex-{safe}-")
+        # PR_SET_PDEATHSIG fires when the *thread* that started the child ends: use it only from
+        # the main thread (which lives as long as the process); elsewhere the child polls getppid.
+        use_prctl = threading.current_thread() is threading.main_thread()
         self.proc = ctx.Process(target=_child, daemon=True,
-                                args=(child, self.name, self.problem, self.preset, self.options))
+                                args=(child, self.name, self.problem, self.preset, self.options,
+                                      os.getpid(), self.tmpdir, use_prctl))
         self.proc.start()
         child.close()
         if not self.conn.poll(self.build_timeout):
@@ -117,6 +247,9 @@ class SolverWorker:
         if self.conn is not None:
             self.conn.close()
             self.conn = None
+        if self.tmpdir is not None:  # the child and its process group are gone by now
+            _remove_tree(self.tmpdir)
+            self.tmpdir = None
 
     def _kill(self) -> None:
         if self.proc is None or self.proc.pid is None:

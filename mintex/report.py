@@ -9,8 +9,8 @@ Writes ``reports/NAME/`` (or DIR):
 - ``table2_static`` or ``table3_time_varying``: mean and sigma of the unweighted L1-L9 and of
   delta (the paper's definition, ``delta_paper``) per solver over its ``ok`` rows, beside the
   paper's published values (Tables II/III);
-- ``table_solvers``: success rate, median/p90 wall time, delta mean/median/max, miss
-  distance, build/training time and, for conditioned PINNs, the break-even query count;
+- ``table_solvers``: success rate, median/p90 wall time, median CPU time, delta mean/median/max,
+  miss distance, build/training time and, for conditioned PINNs, the break-even query count;
 - figures (PNG + PDF): per-trial panels (Figs. 1-2), all solvers' paths for one trial,
   a multi-path figure (Fig. 3), box plots of delta and of wall time;
 - ``index.md``: every table and figure with one line on what it shows.
@@ -114,6 +114,8 @@ def solver_table(rows: list[dict], solvers: list[str]) -> pd.DataFrame:
             "timeouts": sum(r["status"] == "timeout" for r in mine),
             "skipped": sum(bool(r.get("skipped")) for r in mine),
             "wall_median_s": median(r["wall_time_s"] for r in ok),
+            # the solver's own CPU seconds per solve (rows of older runs have no cpu_s: NaN)
+            "cpu_median_s": median(r.get("cpu_s") for r in ok),
             "wall_p90_s": p90(r["wall_time_s"] for r in ok),
             "delta_mean": mean(r["delta"] for r in ok), "delta_median": median(r["delta"] for r in ok),
             "delta_max": amax(r["delta"] for r in ok),
@@ -308,7 +310,8 @@ def make_report(run, out=None, figures: bool = True) -> Path:
     tables.append((write_table(out, "table_solvers", comp, to_latex(
         comp, f"Solver comparison on {len({r['trial'] for r in rows})} trials ({kind.replace('_', '-')} field).",
         "tab:solvers")),
-        "Per solver: success rate (ok and feasible), timeouts, median/p90 solve wall time, delta "
+        "Per solver: success rate (ok and feasible), timeouts, median/p90 solve wall time, median "
+        "solve CPU time (the solver's own, less sensitive to machine load; -- in runs that predate it), delta "
         "mean/median/max, terminal miss, build/training time, break-even queries for conditioned PINNs.", comp))
     figs = make_figures(store, rows, solvers, out) if figures else []
     write_index(out, store, config, rows, tables, figs)

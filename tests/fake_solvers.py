@@ -8,11 +8,18 @@
 - ``fake-static``: the straight line, static fields only (skipped on time-varying ones).
 - ``fake-hang`` sleeps forever, ``fake-crash`` raises, ``fake-die`` kills its own process,
   ``fake-buildfail`` raises while building.
+- ``fake-spawn`` does what a Gekko solve does and then hangs: makes a folder with
+  ``tempfile.mkdtemp`` (a file in it), starts a grandchild process (a sleeping Python) and waits
+  for it.  With option ``record=FILE`` it first writes ``{"pid", "grandchild", "tmp"}`` there as JSON.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -92,6 +99,25 @@ class FakeHang(_Fake):
     def solve(self, problem):
         while True:
             time.sleep(1.0)
+
+
+@register
+class FakeSpawn(_Fake):
+    name = "fake-spawn"
+
+    def solve(self, problem):
+        tmp = tempfile.mkdtemp(suffix="gk_model0")
+        with open(os.path.join(tmp, "model.apm"), "w") as fh:
+            fh.write("Model\nEnd Model\n")
+        child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)"])
+        record = self.options.get("record")
+        if record:
+            info = {"pid": os.getpid(), "grandchild": child.pid, "tmp": tmp}
+            with open(f"{record}.part", "w") as fh:
+                json.dump(info, fh)
+            os.replace(f"{record}.part", record)
+        child.wait()
+        return SolverOutput.failed("grandchild exited")
 
 
 @register

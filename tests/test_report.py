@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -66,16 +67,33 @@ def test_solver_table_matches_rows(rep):
         if ok:
             walls = [r["wall_time_s"] for r in ok]
             assert t.loc[s, "wall_median_s"] == pytest.approx(np.median(walls))
+            assert t.loc[s, "cpu_median_s"] == pytest.approx(np.median([r["cpu_s"] for r in ok]))
             assert t.loc[s, "wall_p90_s"] == pytest.approx(np.percentile(walls, 90))
             d = [r["delta"] for r in ok]
             assert t.loc[s, "delta_mean"] == pytest.approx(np.mean(d))
             assert t.loc[s, "delta_max"] == pytest.approx(np.max(d))
             assert t.loc[s, "miss_median_m"] == pytest.approx(np.median([r["terminal_miss"] for r in ok]))
         else:
-            assert np.isnan(t.loc[s, "wall_median_s"])
+            assert np.isnan(t.loc[s, "wall_median_s"]) and np.isnan(t.loc[s, "cpu_median_s"])
     for trial in range(3):  # delta is against the trial's best feasible cost
         assert min(r["delta"] for r in rows if r["trial"] == trial and r["feasible"]) == 0.0
     assert t.loc["fake-crash", "success_rate"] == 0
+
+
+def test_old_rows_without_cpu_s_still_report(run, tmp_path):
+    """Runs written before rows had cpu_s: the report loads them; the CPU column is empty."""
+    old = tmp_path / "old"
+    shutil.copytree(run, old)
+    rows = [json.loads(x) for x in (old / "results.jsonl").read_text().splitlines()]
+    (old / "results.jsonl").write_text("".join(json.dumps({k: v for k, v in r.items() if k != "cpu_s"}) + "\n"
+                                               for r in rows))
+    out = tmp_path / "report"
+    assert report.main([str(old), "--out", str(out), "--no-figures"]) == 0
+    t = pd.read_csv(out / "table_solvers.csv").set_index("solver")
+    assert t["cpu_median_s"].isna().all()
+    ok = [r["wall_time_s"] for r in rows if r["solver"] == "fake-line" and r["status"] == "ok"]
+    assert t.loc["fake-line", "wall_median_s"] == pytest.approx(np.median(ok))
+    assert "cpu_s" not in pd.read_csv(out / "results.csv").columns
 
 
 def test_residual_table_matches_rows_and_paper(rep):
