@@ -18,9 +18,9 @@ Co-states come from the multipliers of the collocation defects.  With
         [--option N=200] [--option mesh_check=true] [--option 'bends=[0.3,-0.3,0.6]']
 
 Presets: ``default`` solves every start; ``fast`` tries the starts in order and
-stops at the first that converges (static: fmm, straight, bends, so usually one
-NLP solve from the Eikonal seed; time-varying: straight, fmm, bends, a local
-answer only).
+stops at the first that converges (fmm, straight, bends: usually one NLP solve
+from the Eikonal seed; on time-varying fields that seed is the time-averaged
+field's path, so the answer is a local one).
 """
 
 from __future__ import annotations
@@ -103,9 +103,10 @@ class Collocation(Solver):
         cfg = self.cfg
         tv = problem.field.time_varying
         use_fmm = cfg.fmm_grid > 0 and (not tv or cfg.fmm_time_varying)
+        # The fast-marching seed goes first on time-varying fields too (the field's time average is only
+        # a heuristic there, but measured on 12 pairs of the paper's field it converged in 11 instead of
+        # 26 median iterations and to an equal or cheaper extremal on every pair than the straight line).
         paths = _nlp.start_paths(self.nlp, problem, cfg.bends, cfg.fmm_grid if use_fmm else 0, cfg.straight)
-        if tv and use_fmm and cfg.straight:  # the time-averaged seed is only a heuristic: straight first
-            paths[0], paths[1] = paths[1], paths[0]
         best, attempts = _nlp.multistart(self.nlp, problem, paths, cfg.fallback_only)
         iters = sum(a.result.iterations for a in attempts)
         info = {"starts": _nlp.summary(attempts), "N": cfg.N}
