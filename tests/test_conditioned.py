@@ -190,3 +190,20 @@ def test_fast_marching_warm_start_trains_and_detours_around_a_peak():
                         C.resolve_config("smoke"))[0]
     assert traj.x[:, 1].max() > 1.5  # a real detour, above the peak
     assert ev.cost < 0.8 * evaluate(prob, straight).cost
+
+
+def test_candidates_answer_from_the_query_endpoints_and_never_cost_more_than_the_plain_answer(pair_solver):
+    # The candidate search ranks k re-anchored answers on a coarse tau grid and keeps the cheapest:
+    # it still starts and ends at the query, and (ranked on a fine grid) is never dearer than no search.
+    prob = paper_problem("paper-static")
+    goals = np.array([[10.0, 8.0], [-9.0, 12.0], [11.0, -12.0], [-12.0, 3.0]])
+    answers = {}
+    for k, nt in ((0, 11), (8, 101)):
+        cfg = C.dataclasses.replace(pair_solver.cfg, candidates=k, candidate_n_tau=nt, candidate_radius=3.0)
+        answers[k] = C.answer(pair_solver.models[None][0], prob, STARTS, goals, cfg)
+    for s, g, plain, searched in zip(STARTS, goals, answers[0], answers[8]):
+        np.testing.assert_allclose(searched.x[0], s)
+        np.testing.assert_allclose(searched.x[-1], g)
+        p = prob.with_endpoints(s, g)
+        assert evaluate(p, searched).cost <= evaluate(p, plain).cost * (1 + 1e-3)
+    assert pair_solver.cfg.candidate_radius == 3.0  # the pinn-pair default (pinn-x0: 1 m)

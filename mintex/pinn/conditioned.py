@@ -84,8 +84,10 @@ class ConditionedConfig:
     n_out: int = 101  # points per answered trajectory (the evaluator splines them)
     retime: bool = True  # re-time answers by arc length (exact kinematics)
     clip: bool = True  # project answered paths into the workspace box (before re-timing)
-    candidates: int = 4  # > 0: also answer from this many starts on a circle around each start,
-    candidate_radius: float = 1.0  # re-anchor them to the start and keep the cheapest (cut loci)
+    candidates: int = 16  # > 0: also answer from this many starts on a circle around each start,
+    candidate_radius: float = 0.0  # re-anchor them to the start and keep the cheapest (cut loci); metres,
+    #                                0 = per solver: 1 (pinn-x0), 3 (pinn-pair) - the measured best of each
+    candidate_n_tau: int = 11  # tau points on which the candidates are ranked (the winner gets n_out)
 
 
 PRESETS = {
@@ -484,37 +486,43 @@ def answer(model, problem: Problem, starts, goals, cfg: ConditionedConfig) -> li
     starts = np.array(starts, float).reshape(-1, 2)
     goals = np.array(goals, float).reshape(-1, 2)
     n, m = starts.shape[0], cfg.n_out
-    x0 = torch.as_tensor(starts, dtype=par.dtype, device=par.device)
-    xf = torch.as_tensor(goals, dtype=par.dtype, device=par.device)
-    tau1 = np.linspace(0.0, 1.0, m)
-    tau = torch.as_tensor(tau1, dtype=par.dtype, device=par.device).expand(n, m)
     (a, b), (c, d) = problem.workspace
+
+    def forward(x0_np, xf_np, tau_np):  # -> x (B, M, 2), p correction (B, M, 2), tf (B, 1)
+        x0 = torch.as_tensor(x0_np, dtype=par.dtype, device=par.device)
+        xf = torch.as_tensor(xf_np, dtype=par.dtype, device=par.device)
+        tau = torch.as_tensor(tau_np, dtype=par.dtype, device=par.device).expand(x0.shape[0], tau_np.size)
+        with torch.no_grad():
+            z = model.cond(x0, xf)
+            return (model.x(z, x0, xf, tau).double().cpu().numpy(),
+                    model.p_correction(z, tau).double().cpu().numpy(),
+                    model.tf(z, x0, xf).double().cpu().numpy())
+
+    def anchored(x, from_starts, tau_np):  # candidate paths moved to start at their query's start
+        x = x + (1.0 - tau_np)[None, :, None] * (np.tile(starts, (len(x) // n, 1)) - from_starts)[:, None, :]
+        x[:, -1] = np.tile(goals, (len(x) // n, 1))
+        return np.clip(x, [a, c], [b, d]) if cfg.clip else x
+
+    tau1 = np.linspace(0.0, 1.0, m)
+    src = starts
     k = cfg.candidates
     if k > 0:  # neighbouring starts: near a cut locus the network averages two routes, they do not
         ang = 2 * np.pi * np.arange(k) / k
         ring = cfg.candidate_radius * np.stack([np.cos(ang), np.sin(ang)], -1)  # (k, 2)
         near = np.clip(starts[None] + ring[:, None], [a, c], [b, d]).reshape(-1, 2)  # (k n, 2)
-        x0 = torch.cat([x0, torch.as_tensor(near, dtype=par.dtype, device=par.device)])
-        xf = xf.repeat(k + 1, 1)
-        tau = torch.as_tensor(tau1, dtype=par.dtype, device=par.device).expand((k + 1) * n, m)
-    with torch.no_grad():
-        z = model.cond(x0, xf)
-        x = model.x(z, x0, xf, tau).double().cpu().numpy()  # ((k+1) n, m, 2)
-        pn = model.p_correction(z, tau).double().cpu().numpy()  # ((k+1) n, m, 2)
-        tf = model.tf(z, x0, xf).double().cpu().numpy()  # ((k+1) n, 1)
+        allx0 = np.concatenate([starts, near])
+        # Rank the k + 1 candidates on a coarse tau grid (cheap), then sample only the winner finely.
+        tauc = np.linspace(0.0, 1.0, max(3, min(cfg.candidate_n_tau, m)))
+        xc = anchored(forward(allx0, np.tile(goals, (k + 1, 1)), tauc)[0], allx0, tauc)
+        mid = 0.5 * (xc[:, 1:] + xc[:, :-1])
+        seg = np.linalg.norm(np.diff(xc, axis=1), axis=-1)
+        t_mid = (np.cumsum(seg, -1) - 0.5 * seg) / problem.speed  # arc-length times (time-varying fields)
+        J = ((problem.lam + threat.value(problem.field, mid[..., 0], mid[..., 1], t_mid))
+             * seg).sum(-1).reshape(k + 1, n)
+        src = allx0[J.argmin(0) * n + np.arange(n)]  # (n, 2): the start each answer is sampled from
+    x, pn, tf = forward(src, goals, tau1)
     if k > 0:
-        shift = np.concatenate([np.zeros((n, 2)), (starts[None] - near.reshape(k, n, 2)).reshape(-1, 2)])
-        x = x + (1.0 - tau1)[None, :, None] * shift[:, None, :]  # every candidate starts at its query's start
-        x[:, -1] = np.tile(goals, (k + 1, 1))
-        if cfg.clip:
-            x = np.clip(x, [a, c], [b, d])
-        seg = np.diff(x, axis=1)
-        mid = 0.5 * (x[:, 1:] + x[:, :-1])
-        J = ((problem.lam + threat.value(problem.field, mid[..., 0], mid[..., 1], 0.0))
-             * np.linalg.norm(seg, axis=-1)).sum(-1).reshape(k + 1, n)
-        best = J.argmin(0)  # (n,)
-        pick = best * n + np.arange(n)
-        x, pn, tf = x[pick], pn[pick], tf[pick]
+        x = anchored(x, src, tau1)
     x[:, 0], x[:, -1] = starts, goals
     if cfg.clip:  # the network may overshoot the box near its edges; the problem's paths stay inside
         x = np.clip(x, [a, c], [b, d])
@@ -597,11 +605,13 @@ class _Conditioned(Solver):
         if ckpt:
             model, cfg, goal, info = load_checkpoint(ckpt, self.name, problem)
             # the checkpoint's own architecture; query-time settings may still be overridden
-            overrides = {k: v for k, v in self.options.items()
-                         if k in ("n_out", "retime", "clip", "candidates", "candidate_radius")}
+            query_keys = ("n_out", "retime", "clip", "candidates", "candidate_radius", "candidate_n_tau")
+            overrides = {k: v for k, v in self.options.items() if k in query_keys}
             self.cfg = dataclasses.replace(cfg, **overrides)
             self.models[goal] = (model, {**info, "checkpoint": str(ckpt)})
-        else:
+        if self.cfg.candidate_radius <= 0:
+            self.cfg = dataclasses.replace(self.cfg, candidate_radius=1.0 if self.kind == "x0" else 3.0)
+        if not ckpt:
             self._train(problem.goal if self.kind == "x0" else None)
 
     def _key(self, goal):
