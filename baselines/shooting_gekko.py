@@ -11,8 +11,17 @@ and tf (a solve counts as converged when the miss is below ``miss_tol``); the
 whole problem is solved by Gekko's local
 IPOPT (``GEKKO(remote=False)``: nothing leaves the machine) in simultaneous mode
 (IMODE 6) under several initial guesses for psi0; the least-cost converged path
-wins, as in the paper.  The threat is written once in :mod:`mintex.threat`, which
-evaluates it on Gekko variables.
+wins, as in the paper.  Option ``refine_nodes=4`` re-solves the winner once from its own
+path with 4 collocation nodes per interval instead of 3: with 61 time points and
+NODES = 3 Gekko's discretization error puts its cost ~1.7e-4 below the true optimum (the
+path is not quite flyable: its replay misses the goal by ~1.5 mm); the refined path is
+within ~3e-6 of it.  The refinement keeps tf within 5 % of the winner's (unbounded, Ipopt
+wanders off to another extremal) and is kept only if it converges within 1 % of its cost.
+It is off by default: it adds 4-8 s per pair and converged on 2 of the 3 pairs tried (the
+evaluator's flown cost already scores the coarse path honestly, see :mod:`mintex.evaluate`).
+Solving every guess with NODES = 4 directly is as accurate but changes which extremal the
+guesses converge to.  The threat is written once in :mod:`mintex.threat`, which evaluates
+it on Gekko variables.
 
 Guesses (``seeds``): ``sweep`` (default) takes psi0, tf and the whole initial
 profile from the heading sweep of :mod:`baselines._heading_ode`; ``uniform``
@@ -44,6 +53,7 @@ class GekkoOptions:
     seeds: str = "sweep"  # "sweep": guesses from the heading sweep; "uniform": headings around the goal direction
     nodes: int = 61  # time points on tau in [0, 1]
     collocation_nodes: int = 3  # Gekko NODES per interval (2 is first order: 1e-2 symmetry errors at 101 points)
+    refine_nodes: int = 0  # > 0: re-solve the winner from its own path with this many NODES (4); see docstring
     per_guess_time: float = 20.0  # seconds Gekko may spend on one guess (its MAX_TIME)
     max_iter: int = 500  # IPOPT iterations per guess
     headings: int = 72  # heading sweep used for the seeds
@@ -107,8 +117,10 @@ class ShootingGekko(Solver):
                 out.append((float(psi0), float(tc), sol.y.T.copy()))
         return out or [(base, problem.distance / problem.speed, None)]
 
-    def _solve_one(self, problem: Problem, psi0: float, tf0: float, prof):
-        """One Gekko solve: (status, message, trajectory, cost)."""
+    def _solve_one(self, problem: Problem, psi0: float, tf0: float, prof, nodes: int | None = None,
+                   trust: float = 0.0):
+        """One Gekko solve: (status, message, trajectory, cost, profile (n, 4) or None).  ``trust`` > 0
+        keeps tf within that fraction of tf0 (the refinement must stay on the same extremal)."""
         from gekko import GEKKO
 
         o, n, v, lam, f = self.opt, self.opt.nodes, problem.speed, problem.lam, problem.field
@@ -127,7 +139,10 @@ class ShootingGekko(Solver):
             psi = m.Var(value=prof[:, 2], fixed_initial=False)  # psi(0) is the unknown
             cost = m.Var(value=prof[:, 3])
             cost.value[0] = 0.0
-            tf = m.FV(value=tf0, lb=1e-3 * tf0, ub=20.0 * tf0)
+            if trust > 0:
+                tf = m.FV(value=tf0, lb=(1 - trust) * tf0, ub=(1 + trust) * tf0)
+            else:
+                tf = m.FV(value=tf0, lb=1e-3 * tf0, ub=20.0 * tf0)
             tf.STATUS = 1
             c0 = m.Intermediate(threat.value(f, x1, x2, 0.0))
             g1, g2 = threat.gradient(f, x1, x2, 0.0)
@@ -145,24 +160,25 @@ class ShootingGekko(Solver):
             m.Minimize(final * ((x1 - problem.xf[0]) ** 2 + (x2 - problem.xf[1]) ** 2))
             m.options.IMODE = 6
             m.options.SOLVER = 3
-            m.options.NODES = o.collocation_nodes
+            m.options.NODES = nodes or o.collocation_nodes
             m.options.MAX_TIME = o.per_guess_time
             m.options.MAX_ITER = o.max_iter
             try:
                 m.solve(disp=o.disp)
             except Exception as exc:  # noqa: BLE001 - Gekko reports non-convergence by raising
                 msg = " ".join(str(exc).split())[:300] or type(exc).__name__
-                return "failed", f"Gekko: {msg}", None, np.inf
+                return "failed", f"Gekko: {msg}", None, np.inf, None
             if m.options.APPSTATUS != 1:
-                return "failed", f"Gekko: APPSTATUS = {m.options.APPSTATUS}", None, np.inf
+                return "failed", f"Gekko: APPSTATUS = {m.options.APPSTATUS}", None, np.inf, None
             t = tau * tf.value[0]
             x = np.column_stack([list(x1.value), list(x2.value)])
             miss = float(np.hypot(*(x[-1] - problem.xf)))
             if miss > o.miss_tol:
-                return "failed", f"Gekko converged to a path ending {miss:.3g} m from the goal", None, np.inf
+                return "failed", f"Gekko converged to a path ending {miss:.3g} m from the goal", None, np.inf, None
             h = np.array(list(psi.value), dtype=float)
             traj = Trajectory(t, x, h, static_costates(problem, x, h))
-            return "ok", "converged", traj, float(cost.value[-1])
+            profile = np.column_stack([x, h, np.array(list(cost.value), dtype=float)])
+            return "ok", "converged", traj, float(cost.value[-1]), profile
         finally:
             path = getattr(m, "_path", None)
             try:
@@ -186,17 +202,31 @@ class ShootingGekko(Solver):
         best, log = None, []
         for i, (psi0, tf0, prof) in enumerate(guesses):
             t0 = time.perf_counter()
-            status, msg, traj, cost = self._solve_one(problem, psi0, tf0, prof)
+            status, msg, traj, cost, profile = self._solve_one(problem, psi0, tf0, prof)
             log.append({"psi0": psi0, "tf0": tf0, "status": status, "message": msg, "cost": cost,
                         "wall_s": time.perf_counter() - t0})
             if status == "ok" and (best is None or cost < best[0]):
-                best = (cost, traj, i)
+                best = (cost, traj, i, profile)
         info = {"guesses": log, "n_converged": sum(g["status"] == "ok" for g in log)}
         if best is None:
             msgs = sorted({g["message"] for g in log})
             return SolverOutput("failed", f"no guess converged ({len(log)} tried): {'; '.join(msgs)}"[:500],
                                 None, len(log), info)
-        cost, traj, i = best
+        cost, traj, i, profile = best
+        refined = ""
+        if self.opt.refine_nodes and self.opt.refine_nodes != self.opt.collocation_nodes:
+            t0 = time.perf_counter()
+            status, msg, traj_r, cost_r, _ = self._solve_one(problem, float(profile[0, 2]), traj.tf, profile,
+                                                             nodes=self.opt.refine_nodes, trust=0.05)
+            # Same extremal, finer discretization: accept only a converged path close in cost.
+            same = status == "ok" and abs(cost_r - cost) <= 1e-2 * abs(cost)
+            info["refine"] = {"nodes": self.opt.refine_nodes, "status": status, "message": msg,
+                              "cost": cost_r, "accepted": same, "wall_s": time.perf_counter() - t0}
+            if same:
+                traj, cost = traj_r, cost_r
+                refined = f", refined with NODES = {self.opt.refine_nodes}"
+            else:
+                refined = f", refinement not accepted ({msg})"
         info["cost"] = cost
         return SolverOutput("ok", f"{info['n_converged']}/{len(log)} guesses converged; cheapest J = {cost:.6g} "
-                            f"(guess {i})", traj, len(log), info)
+                            f"(guess {i}{refined})", traj, len(log) + ("refine" in info), info)
