@@ -16,7 +16,7 @@ new pairs.  The file maps ``"{solver}|{field id}|{x0},{y0}|{xf},{yf}"`` (field i
 cache files keep working (and one file can serve both).  Entries from before the evaluator
 checked the workspace have no ``excursion``; from before CPU timing, no ``cpu_s``; from before
 flown costs, no ``flown_cost`` (:func:`ref_cost` then uses ``cost``: the reference's own cost is
-within ~1e-6 of its flown cost).  A build failure is never cached.
+within 1e-5 of its flown cost on the pairs checked).  A build failure is never cached.
 """
 
 from __future__ import annotations
