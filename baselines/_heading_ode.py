@@ -140,10 +140,10 @@ class HeadingODE:
         m = y.size // 4
         return self._f(y.reshape(4, m).T).T.ravel()
 
-    def integrate_from(self, y0, t_end: float, rtol: float, t_eval=None):
+    def integrate_from(self, y0, t_end: float, rtol: float, t_eval=None, dense: bool = False):
         """Integrate M trajectories from the states y0 (4, M) = (x1, x2, psi, J) rows."""
         return solve_ivp(self.rhs, (0.0, float(t_end)), np.asarray(y0, float).ravel(), method="DOP853",
-                         rtol=rtol, atol=rtol, t_eval=t_eval)
+                         rtol=rtol, atol=rtol, t_eval=t_eval, dense_output=dense)
 
     def integrate(self, psi0, t_end: float, rtol: float, t_eval=None, dense: bool = False):
         """Integrate every heading in ``psi0`` from the start; solve_ivp's result
