@@ -15,8 +15,8 @@ new pairs.  The file maps ``"{solver}|{field id}|{x0},{y0}|{xf},{yf}"`` (field i
 (``"{solver}|{12-digit field id}|{x0},{y0},{xf},{yf}"``) is still read, so both scripts' old
 cache files keep working (and one file can serve both).  Entries from before the evaluator
 checked the workspace have no ``excursion``; from before CPU timing, no ``cpu_s``; from before
-flown costs, no ``flown_cost`` (:func:`ref_cost` then uses ``cost``: the reference's own cost is
-within 1e-5 of its flown cost on the pairs checked).  A build failure is never cached.
+flown costs, no ``flown_cost`` (:func:`ref_cost`, max(cost, flown_cost), then uses ``cost``:
+the reference's own cost is within 1e-5 of its flown cost on the pairs checked).  A build failure is never cached.
 """
 
 from __future__ import annotations
@@ -73,9 +73,10 @@ def load_cache(path) -> dict:
 
 
 def ref_cost(entry: dict) -> float:
-    """The entry's flown cost (what every delta is computed on), else its own cost (old caches)."""
+    """The entry's credited cost max(cost, flown_cost) (what every delta is computed on), else
+    its own cost (caches from before flown costs)."""
     flown = entry.get("flown_cost")
-    return float(flown) if flown is not None else float(entry["cost"])
+    return max(float(flown), float(entry["cost"])) if flown is not None else float(entry["cost"])
 
 
 def _failed(message: str) -> dict:

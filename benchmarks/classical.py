@@ -8,9 +8,9 @@ Pairs come from :func:`mintex.pairs.sample_pairs`.  Each solver is built once pe
 field in a killable child process (:class:`mintex.isolation.SolverWorker`; build
 time printed separately), then solves every pair; a solve that outlives
 ``--timeout`` is killed and counted as a timeout.  Every output is scored by
-:func:`mintex.evaluate.score`; delta per pair is on the flown costs (the evaluator's
-``flown_cost``, as in the runner), measured against the least feasible one over all
-solvers run.  Printed per solver:
+:func:`mintex.evaluate.score`; delta per pair is on the credited costs
+max(cost, flown_cost) (as in the runner; see :mod:`mintex.evaluate`), measured against
+the least feasible one over all solvers run.  Printed per solver:
 
 - success: status ok and feasible (replayed terminal miss <= 0.05 m);
 - median / p90 wall time of one solve (build excluded);
@@ -93,7 +93,7 @@ def run_solver(name, preset, base, pairs, options, timeout):
         if not worker.start():
             err = worker.build_error or "build failed"
             print(f"  {name}: {err}", flush=True)
-            return None, err, [dict(status="failed", message=err, cost=np.nan, flown=np.nan, feasible=False,
+            return None, err, [dict(status="failed", message=err, cost=np.nan, credited=np.nan, feasible=False,
                                     miss=np.nan, wall=np.nan) for _ in pairs]
         build = worker.build_time_s
         print(f"  {name}: built in {build:.2f} s", flush=True)
@@ -102,7 +102,7 @@ def run_solver(name, preset, base, pairs, options, timeout):
             out, wall = worker.solve(prob, timeout)
             ev = score(prob, out)
             mesh = (out.info or {}).get("mesh_check") or {}
-            rows.append(dict(status=out.status, message=out.message[:200], cost=ev.cost, flown=ev.flown_cost,
+            rows.append(dict(status=out.status, message=out.message[:200], cost=ev.cost, credited=ev.credited_cost,
                              feasible=bool(ev.feasible), miss=ev.terminal_miss, wall=wall,
                              mesh_rel_change=mesh.get("rel_change"), cpu=(out.info or {}).get("cpu_s")))
             if out.status != "ok" or not ev.feasible:
@@ -113,7 +113,7 @@ def run_solver(name, preset, base, pairs, options, timeout):
 
 def summarize(names, results, n):
     """Per-solver summary dicts from the per-pair rows of every solver."""
-    cost = np.array([[r["flown"] for r in results[m]["rows"]] for m in names], dtype=float)  # (S, n)
+    cost = np.array([[r["credited"] for r in results[m]["rows"]] for m in names], dtype=float)  # (S, n)
     ok = np.array([[r["status"] == "ok" and r["feasible"] for r in results[m]["rows"]] for m in names])
     pool = np.where(ok & np.isfinite(cost), cost, np.inf)
     best = pool.min(axis=0)  # (n,)

@@ -15,7 +15,7 @@ child process, ``--timeout`` per solve).  Every trajectory is scored by
 
 - training time; batched and single-query time per trajectory; throughput of a
   batch of 1,000 queries (trajectories per second, best of 3);
-- delta = (J - J_ref) / J_ref on flown costs (see :mod:`mintex.evaluate`) over the
+- delta = (J - J_ref) / J_ref on credited costs (see :mod:`mintex.evaluate`) over the
   queries the reference solved feasibly (min / p10 / median / mean / p90 / max, fraction <= 0.05);
 - the replayed terminal miss (median / p90 / max, fraction <= 0.05 m);
 - break-even number of queries = training time / (reference time per pair - query time).
@@ -122,7 +122,7 @@ def bench_one(name, args, base, ref_name) -> dict:
     throughput = THROUGHPUT_BATCH / best
 
     evs = [evaluate(base.with_endpoints(s, g), tr) for s, g, tr in zip(starts, goals, trajs)]
-    cost = np.array([e.flown_cost for e in evs])  # deltas on flown costs, as in the runner
+    cost = np.array([e.credited_cost for e in evs])  # deltas on credited costs, as in the runner
     miss = np.array([e.terminal_miss for e in evs])
     (a, b), (c, d) = base.workspace
     lo, hi = np.array([a, c]), np.array([b, d])

@@ -85,10 +85,10 @@ def main(argv=None) -> int:
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         ev = score(prob, out)
         ok = ev.feasible and ref["feasible"]
-        jr = ref_cost(ref)  # deltas on flown costs, as in the runner (mintex.evaluate)
-        delta = (ev.flown_cost - jr) / jr if ok else float("nan")
-        best = min(ev.flown_cost, jr) if ok else float("nan")
-        delta_best = (ev.flown_cost - best) / best if ok else float("nan")  # against the best known cost
+        jr, jp = ref_cost(ref), ev.credited_cost  # deltas on credited costs, as in the runner
+        delta = (jp - jr) / jr if ok else float("nan")
+        best = min(jp, jr) if ok else float("nan")
+        delta_best = (jp - best) / best if ok else float("nan")  # against the best known cost
         rows.append({"k": k, "start": list(s), "goal": list(g), "status": out.status, "train_s": wall,
                      "train_cpu_s": cpu, "epochs": out.iterations, "cost": ev.cost, "flown_cost": ev.flown_cost,
                      "ref_cost": jr,
@@ -96,7 +96,7 @@ def main(argv=None) -> int:
                      "feasible": ev.feasible, "excursion": ev.workspace_excursion,
                      "ref_excursion": ref.get("excursion", float("nan")), "ref_feasible": ref["feasible"],
                      "residuals": ev.residuals, "ref_wall_s": ref["wall_s"]})
-        print(f"{k:3d} {wall:8.1f} {cpu:7.1f} {out.iterations or 0:6d} {ev.flown_cost:9.5f} {jr:9.5f} "
+        print(f"{k:3d} {wall:8.1f} {cpu:7.1f} {out.iterations or 0:6d} {jp:9.5f} {jr:9.5f} "
               f"{delta:9.2e} {ev.terminal_miss:8.4f} {ev.workspace_excursion:8.4f} "
               f"{ref.get('excursion', float('nan')):8.4f}", flush=True)
     summary = summarize(rows, kind)

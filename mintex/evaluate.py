@@ -11,9 +11,14 @@ For a :class:`~mintex.trajectory.Trajectory` it computes
   ||x_replay(tf) - goal|| and ``replay_cost`` = J along the replayed path;
 - ``flown_cost``: ``replay_cost`` plus the cost of flying on from the replay's end
   point straight to the goal at speed v (5-point Gauss-Legendre, at the times
-  tf .. tf + miss / v).  It is the cost of a path that really flies the dynamics and
-  really reaches the goal, so a coarse or inconsistent trajectory cannot look cheaper
-  than it is; every delta is computed on it (see :func:`relative_gaps`);
+  tf .. tf + miss / v): the cost of a path that really flies the dynamics and really
+  reaches the goal;
+- every delta is computed on the *credited* cost max(``cost``, ``flown_cost``)
+  (:func:`credited_cost`, :func:`relative_gaps`): a solver is credited with a cost it
+  both claims and flies.  Either one alone can be undercut: a coarse trajectory that
+  does not obey the dynamics between its samples looks cheap on its own points, and a
+  replay that drifts a few millimetres out of the box along a wall (within the
+  tolerance) can look cheap when flown;
 - ``residuals``: the unweighted L1-L9 of :mod:`mintex.residuals` on 512 uniform tau
   points.  Co-states missing from the trajectory are recovered: static fields from
   H = 0 and dH/dpsi = 0, p = -(lam + c)/v (cos psi, sin psi); time-varying fields
@@ -25,11 +30,11 @@ For a :class:`~mintex.trajectory.Trajectory` it computes
 
 ``feasible`` is ``terminal_miss <= miss_tol`` and ``workspace_excursion <= miss_tol``;
 :func:`relative_gaps` turns the
-flown costs of several solvers on one problem into delta = (J - J_best) / J_best.
-Why flown and not own cost: a solver's own samples need not obey the dynamics
-between them; Gekko's 61-node path with NODES = 3 scores ~1.7e-4 *below* the
-certified optimum on its own points (its replay misses by ~1.5 mm), and it would
-then set J_best for every other solver of the trial.
+credited costs of several solvers on one problem into delta = (J - J_best) / J_best.
+Measured reasons for both halves of the max: Gekko's 61-node path with NODES = 3
+scores ~1.7e-4 *below* the certified optimum on its own points (its replay misses by
+~1.5 mm), and collocation's N = 100 replay along a wall flew 2.5e-4 below its own
+cost with a 3 mm excursion; as J_best either would shift every other solver's delta.
 """
 
 from __future__ import annotations
@@ -64,6 +69,12 @@ class Evaluation:
     feasible: bool = False
     residuals: dict = field(default_factory=lambda: {k: float("nan") for k in LOSS_NAMES})
     costate_source: str = ""  # "solver" or "recovered"
+
+    @property
+    def credited_cost(self) -> float:
+        """max(cost, flown_cost), the cost every delta is computed on."""
+        c = credited_cost(self.cost, self.flown_cost)
+        return float("nan") if c is None else c
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -227,10 +238,17 @@ def score(problem: Problem, output: SolverOutput, miss_tol: float = MISS_TOL) ->
     return ev
 
 
+def credited_cost(cost, flown_cost):
+    """max(own cost, flown cost): what a delta is computed on (NaN/None when either is missing)."""
+    if cost is None or flown_cost is None:
+        return None
+    return float(np.fmax(cost, flown_cost)) if np.isfinite(cost) and np.isfinite(flown_cost) else float("nan")
+
+
 def relative_gaps(costs, feasible, reference: float | None = None) -> np.ndarray:
     """delta_k = (J_k - J_best) / J_best with J_best the least feasible cost (and
     ``reference`` when given); NaN where no feasible cost exists or J_k is NaN.
-    Pass flown costs (``Evaluation.flown_cost``): that is how every delta in mintex is defined."""
+    Pass credited costs (:func:`credited_cost`): that is how every delta in mintex is defined."""
     costs = np.asarray(costs, dtype=float)
     ok = np.asarray(feasible, dtype=bool) & np.isfinite(costs)
     pool = list(costs[ok]) + ([reference] if reference is not None and np.isfinite(reference) else [])

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mintex.evaluate import credited_cost
 from mintex.io import atomic_write_json, atomic_write_text
 from mintex.residuals import LOSS_NAMES
 
@@ -68,21 +69,22 @@ def _num(v) -> float:
 def add_deltas(rows: list[dict], baselines=DELTA_PAPER_BASELINES) -> list[dict]:
     """Fill delta and delta_paper of one trial's rows (in place; also returned).
 
-    delta = (flown - best) / best with flown a row's ``flown_cost`` (the evaluator's cost of
-    flying its heading and then straight to the goal: see :mod:`mintex.evaluate`) and best the
-    least flown cost among the trial's feasible ``ok`` rows; delta_paper = (cost_paper - base) / base
-    with base the right-Riemann cost of the first of ``baselines`` (default
+    delta = (J - best) / best with J a row's credited cost max(``cost``, ``flown_cost``) (the
+    latter: the evaluator's cost of flying its heading and then straight to the goal; see
+    :mod:`mintex.evaluate`) and best the least J among the trial's feasible ``ok`` rows;
+    delta_paper = (cost_paper - base) / base with base the right-Riemann cost of the first of
+    ``baselines`` (default
     :data:`DELTA_PAPER_BASELINES`) that solved the trial feasibly
     (the paper's delta = (C_PINN - C_analytic) / C_analytic)."""
-    def flown(r):  # rows written before flown_cost existed fall back to their own cost
-        return r["flown_cost"] if "flown_cost" in r else r["cost"]
+    def credited(r):  # rows written before flown_cost existed fall back to their own cost
+        return credited_cost(r["cost"], r["flown_cost"]) if "flown_cost" in r else r["cost"]
 
-    good = [r for r in rows if r["status"] == "ok" and r["feasible"] and flown(r) is not None]
-    best = min((flown(r) for r in good), default=None)
+    good = [r for r in rows if r["status"] == "ok" and r["feasible"] and credited(r) is not None]
+    best = min((credited(r) for r in good), default=None)
     base_row = next((r for name in baselines for r in good
                      if r["solver"] == name and r["cost_paper"] is not None), None)
     for r in rows:
-        r["delta"] = None if best is None or flown(r) is None else clean((flown(r) - best) / best)
+        r["delta"] = None if best is None or credited(r) is None else clean((credited(r) - best) / best)
         if base_row is None or r["cost_paper"] is None:
             r["delta_paper"], r["delta_paper_vs"] = None, None
         else:

@@ -143,13 +143,16 @@ def test_add_deltas_uses_best_feasible_ok_row():
     assert rows[3]["delta_paper"] is None
 
 
-def test_add_deltas_is_on_flown_costs():
-    # "a" claims 1.9 on its own points but flies 2.1: the flown 2.0 of "reference" sets J_best.
+def test_add_deltas_is_on_credited_costs():
+    # "a" claims 1.9 on its own points but flies 2.1; "b" claims 2.1 but its replay (drifting out
+    # of the box within the tolerance) flies 1.8: each is credited with the larger of the two, so
+    # the 2.0 of "reference" sets J_best.
     rows = [{"solver": "a", "status": "ok", "feasible": True, "cost": 1.9, "flown_cost": 2.1, "cost_paper": 1.9},
+            {"solver": "b", "status": "ok", "feasible": True, "cost": 2.1, "flown_cost": 1.8, "cost_paper": 2.1},
             {"solver": "reference", "status": "ok", "feasible": True, "cost": 2.0, "flown_cost": 2.0,
              "cost_paper": 2.0}]
     add_deltas(rows)
-    assert [r["delta"] for r in rows] == [pytest.approx(0.05), 0.0]
+    assert [r["delta"] for r in rows] == [pytest.approx(0.05), pytest.approx(0.05), 0.0]
 
 
 # -- failures are rows ---------------------------------------------------------------------

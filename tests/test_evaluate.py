@@ -61,6 +61,7 @@ def test_flown_cost_completes_a_short_path_and_cannot_undercut_the_straight_line
     ev = evaluate(prob, fast)
     assert ev.cost == pytest.approx(0.99 * exact, rel=1e-9)
     assert ev.flown_cost == pytest.approx(exact, rel=1e-9)
+    assert ev.credited_cost == ev.flown_cost
 
 
 def test_flown_cost_completion_uses_the_later_times_in_a_time_varying_field():
