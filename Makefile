@@ -24,7 +24,8 @@ lint: $(STAMP)
 
 # The main job: static + time-varying paper-field benchmarks (fast preset, all solvers but
 # pinn-x0, which trains once per goal: see benchmark-x0) and their reports. Resumable.
-WORKERS ?= 1
+# Two local workers (rows marked parallel); WORKERS=1 for serial timings.
+WORKERS ?= 2
 TIMEOUT ?= 300
 COMPARE := $(PY) -m mintex.compare --trials $(TRIALS) --workers $(WORKERS) --timeout $(TIMEOUT) --resume
 benchmark: benchmark-static benchmark-tv

@@ -9,6 +9,9 @@ Each (trial, solver) gives one flat row in ``runs/NAME/results.jsonl`` (see
 built once per worker in a killable child process (:class:`mintex.isolation.SolverWorker`);
 a solve that raises, crashes or outlives ``--timeout`` becomes a ``failed``/``timeout``
 row and the run goes on.  ``--resume`` runs only the missing (trial, solver) solves.
+SIGTERM or Ctrl-C stops the run at once: the solves in flight are abandoned (with ``--workers``
+the pool's workers and their solver processes are killed), finished rows are kept.  If the runner
+is killed outright (SIGKILL), its pool workers and their solver processes die with it.
 Every option is validated before anything is written; invalid input exits 2 with one line.
 Make the report with ``python -m mintex.report runs/NAME``.
 """
@@ -18,6 +21,8 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
+import shutil
+import signal
 import sys
 import threading
 import time
@@ -255,6 +260,8 @@ def resolve(args) -> dict:
 # ---------------------------------------------------------------------------------------
 _CACHE: dict[tuple[str, str], object] = {}  # (run id, solver) -> SolverWorker of this process
 _LOCK = threading.Lock()
+_RUNNER_PID: int | None = None  # in a local pool worker: the runner's pid (see _pool_init)
+RUNNER_POLL_S = 0.5  # how often a local pool worker checks that the runner is still its parent
 
 
 def _allow_children() -> None:
@@ -281,8 +288,8 @@ def _worker_for(spec: dict, solver: str):
         problem = Problem.from_json(spec["problem"])
         w = SolverWorker(solver, problem, spec["presets"][solver], spec["options"][solver],
                          build_timeout=spec["build_timeout"])
+        _CACHE[key] = w  # before the (possibly long) build, so that _exit_now() sees its process
         w.start()
-        _CACHE[key] = w
     return _CACHE[key]
 
 
@@ -303,6 +310,8 @@ def execute_task(spec: dict, trial: int, solver: str) -> dict:
     from mintex.evaluate import score
     from mintex.trajectory import SolverOutput
 
+    if _RUNNER_PID is not None and os.getppid() != _RUNNER_PID:
+        _exit_now()  # a local pool worker whose runner died: start no new trial
     with _LOCK:
         _allow_children()
         start, goal = spec["pairs"][trial]
@@ -354,18 +363,64 @@ def execute_task(spec: dict, trial: int, solver: str) -> dict:
 # ---------------------------------------------------------------------------------------
 # Executors: serial, local processes, Dask
 # ---------------------------------------------------------------------------------------
-def _pool_init(parent_pid: int) -> None:
-    """Local worker: stop its solver processes and exit when the runner dies (e.g. SIGKILL)."""
+def _exit_now(code: int = 1) -> None:
+    """Kill this process's solver processes and their groups, remove their temporary folders and
+    exit at once.  Takes no lock and touches no SolverWorker state beyond reading pids, so it is
+    safe from a signal handler or a thread while the main thread is inside a solve."""
+    try:
+        procs = []
+        for w in list(_CACHE.values()):
+            proc = getattr(w, "proc", None)
+            pid = getattr(proc, "pid", None)
+            if pid:
+                procs.append((pid, getattr(w, "tmpdir", None)))
+        for pid, _ in procs:
+            for kill in (os.killpg, os.kill):
+                try:
+                    kill(pid, signal.SIGKILL)
+                except OSError:
+                    pass
+        for _, tmpdir in procs:
+            for i in range(3):  # a just-killed process may still finish a write
+                if not tmpdir or not os.path.lexists(tmpdir):
+                    break
+                shutil.rmtree(tmpdir, ignore_errors=True)
+                time.sleep(0.02 * (i + 1))
+    finally:
+        os._exit(code)
+
+
+def _watch_runner(parent_pid: int) -> None:
+    while True:
+        time.sleep(RUNNER_POLL_S)
+        if os.getppid() != parent_pid:
+            _exit_now()
+
+
+def _pool_init(parent_pid: int, use_prctl: bool = False) -> None:
+    """Local pool worker: die with the runner, however it dies, and start no trial after it.
+
+    With ``use_prctl`` (the runner started this worker from its main thread; the kernel ties
+    PR_SET_PDEATHSIG to the *thread* that started the process) the kernel SIGKILLs this worker
+    the moment the runner exits; its solver processes then die with it (they hold PDEATHSIG and a
+    guardian, see :mod:`mintex.isolation`).  In every case a daemon thread also polls
+    ``os.getppid()`` and calls :func:`_exit_now`, which takes no lock (the main thread may be
+    inside a solve), and :func:`execute_task` checks the parent before each trial.  SIGTERM (the
+    runner stopping its pool) kills the solver processes and exits; SIGINT (Ctrl-C reaches the whole
+    foreground process group) is left to the runner, which then stops the pool."""
+    global _RUNNER_PID
     _allow_children()
+    _RUNNER_PID = parent_pid
+    # Python-level handlers (not SIG_IGN), so the solver processes started from here get the defaults.
+    signal.signal(signal.SIGTERM, lambda signum, frame: _exit_now(128 + signum))
+    signal.signal(signal.SIGINT, lambda signum, frame: None)
+    if use_prctl:
+        from mintex.isolation import _set_pdeathsig
 
-    def watch():
-        while True:
-            time.sleep(1.0)
-            if os.getppid() != parent_pid:
-                close_all()
-                os._exit(1)
-
-    threading.Thread(target=watch, daemon=True).start()
+        _set_pdeathsig(signal.SIGKILL)
+    threading.Thread(target=_watch_runner, args=(parent_pid,), daemon=True, name="mintex-runner-watch").start()
+    if os.getppid() != parent_pid:  # the runner died before we could ask
+        _exit_now()
 
 
 def run_serial(spec, tasks, on_start=None):
@@ -378,19 +433,46 @@ def run_serial(spec, tasks, on_start=None):
         close_all()
 
 
+def _stop_pool(ex, grace: float = 2.0) -> None:
+    """Stop a local pool now (the run was interrupted): cancel the queued trials and end the workers,
+    with their solver processes, without waiting for the solves in flight."""
+    procs = list((getattr(ex, "_processes", None) or {}).values())
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in procs:  # SIGTERM: the worker kills its solver processes and exits (see _pool_init)
+        try:
+            p.terminate()
+        except (OSError, ValueError):
+            pass
+    deadline = time.monotonic() + grace
+    for p in procs:
+        p.join(max(0.0, deadline - time.monotonic()))
+    for p in procs:
+        if p.exitcode is None:
+            p.kill()
+            p.join(1.0)
+
+
 def run_pool(spec, tasks, workers: int):
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
+    # The executor starts its workers in submit(), i.e. in this thread: PR_SET_PDEATHSIG (which
+    # fires when the starting *thread* ends) is sound only when that is the main thread.
+    use_prctl = threading.current_thread() is threading.main_thread()
     ex = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_pool_init,
-                             initargs=(os.getpid(),))
+                             initargs=(os.getpid(), use_prctl))
+    finished = False
     try:
         futures = [ex.submit(execute_task, spec, t, s) for t, s in tasks]
         for f in as_completed(futures):
             yield f.result()
         for _ in range(workers):  # let each worker stop its solver processes
             ex.submit(close_all)
+        finished = True
     finally:
-        ex.shutdown(wait=True, cancel_futures=True)
+        if finished:
+            ex.shutdown(wait=True, cancel_futures=True)
+        else:  # an error, Ctrl-C, SIGTERM (see main) or the consumer stopped early
+            _stop_pool(ex)
 
 
 def run_dask(spec, tasks, address: str):
@@ -461,9 +543,39 @@ class Progress:
             self.bar.close()
 
 
+class Terminated(SystemExit):
+    """Raised in the runner by SIGTERM (exit status 143), so that the run stops as on Ctrl-C:
+    a local pool is stopped at once (workers and solver processes killed), finished rows are kept."""
+
+
+def _raise_terminated(signum, frame):
+    signal.signal(signum, signal.SIG_DFL)  # a second SIGTERM ends the runner at once
+    raise Terminated(128 + signum)
+
+
+def _stop_on_sigterm():
+    """Make SIGTERM raise Terminated (main thread only); returns a function restoring the old handler."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    old = signal.signal(signal.SIGTERM, _raise_terminated)
+    return lambda: signal.signal(signal.SIGTERM, old)
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     r = resolve(args)
+    restore = _stop_on_sigterm()
+    try:
+        return _run(args, r, argv)
+    except Terminated:
+        print("mintex.compare: terminated; finished rows are kept (--resume continues the run)",
+              file=sys.stderr)
+        raise
+    finally:
+        restore()
+
+
+def _run(args, r, argv) -> int:
     config, pairs, problem, store = r["config"], r["pairs"], r["problem"], r["store"]
     names = config["solvers"]
     from mintex.io import machine_info, package_versions
@@ -518,6 +630,7 @@ def main(argv=None) -> int:
         results = mod.run_pool(spec, tasks, args.workers)
     else:
         results = mod.run_serial(spec, tasks, progress.now)
+    interrupted = True
     try:
         for res in results:
             row = res["row"]
@@ -533,11 +646,12 @@ def main(argv=None) -> int:
             progress.update(row)
             if all((t, n) in pending for n in names):
                 finish_trial(t)
+        interrupted = False
     finally:
         progress.close()
         if hasattr(results, "close"):
             results.close()
-        env_thread.join(60)
+        env_thread.join(1.0 if interrupted else 60)
         if "machine" in environment:
             store.write_json("environment.json", environment)
     rows = [row for row in store.finalize(names) if row["trial"] < config["trials"]]

@@ -207,6 +207,84 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path, uniform, serial_run)
     assert rows_of(out) == resumed
 
 
+def _run_processes(tag: str) -> dict[int, tuple[int, str]]:
+    """Live processes of one run, {pid: (ppid, command line)}: every process the runner starts,
+    down to the solvers' guardians, inherits MINTEX_TEST_RUN=tag (found even once reparented)."""
+    key = f"MINTEX_TEST_RUN={tag}".encode()
+    found = {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/environ", "rb") as fh:
+                if key not in fh.read().split(b"\0"):
+                    continue
+            with open(f"/proc/{d}/stat") as fh:
+                stat = fh.read()
+            with open(f"/proc/{d}/cmdline", "rb") as fh:
+                cmd = fh.read().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        state, ppid = stat[stat.rfind(")") + 2:].split()[:2]
+        if state != "Z":
+            found[int(d)] = (int(ppid), cmd)
+    return found
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["sigterm", "sigkill"])
+def test_killed_runner_takes_its_pool_and_solvers_along(tmp_path, uniform, sig):
+    """--workers 2: within 5 s of the runner's death no process of the run is left, and no trial
+    starts after it (fake-hang outlives every --timeout, so each trial starts a new solver process)."""
+    tag = f"{os.getpid()}-{int(sig)}-{time.time_ns()}"
+    e = {**env(), "MINTEX_TEST_RUN": tag}
+    out = tmp_path / "run"
+    args = ["--field", uniform / "uniform.json", "--trials", 4, "--solvers", "fake-hang", "--timeout", 0.5,
+            "--workers", 2, "--out", out]
+    proc = subprocess.Popen(compare_cmd(*args), cwd=ROOT, env=e, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    pending = out / "pending.jsonl"
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and proc.poll() is None:  # both workers have solved at least once
+            if pending.exists() and len(pending.read_text().splitlines()) >= 2:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "run finished before it could be killed"
+        workers = [pid for pid, (ppid, cmd) in _run_processes(tag).items()
+                   if ppid == proc.pid and "multiprocessing.spawn" in cmd]
+        assert len(workers) == 2
+        os.kill(proc.pid, sig)
+        err = proc.communicate(timeout=15)[1]
+        died = time.monotonic()
+        seen = set(_run_processes(tag))
+        late, left = set(), seen
+        while left and time.monotonic() - died < 5:
+            time.sleep(0.05)
+            now = _run_processes(tag)
+            left = set(now)
+            if time.monotonic() - died > 0.5:  # started after the runner died
+                late |= left - seen
+            seen |= left
+        assert not left, f"alive 5 s after the runner died: {_run_processes(tag)}"
+        assert not late, f"started after the runner died: {sorted(late)}"
+        if sig == signal.SIGTERM:
+            assert proc.returncode == 128 + signal.SIGTERM and "terminated" in err, err[-2000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for pid in _run_processes(tag):
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:
+                pass
+    if sig == signal.SIGTERM:  # the stopped run resumes to every row, each a timeout
+        run_compare(*args, "--resume", timeout=120)
+        rows = rows_of(out)
+        assert sorted(r["trial"] for r in rows) == list(range(4))
+        assert all(r["status"] == "timeout" for r in rows)
+
+
 def test_store_repairs_cut_lines_and_partial_trials(tmp_path):
     store = RunStore(tmp_path)
     row = {"trial": 0, "solver": "a", "status": "ok", "feasible": True, "cost": 1.0, "cost_paper": 1.0}

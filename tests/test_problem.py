@@ -132,7 +132,7 @@ def make_spec(start, goal, peaks, kind, speed, lam):
        st.floats(0.1, 50), st.floats(0, 5))
 def test_valid_specs_load_and_round_trip(start, goal, peaks, kind, speed, lam):
     if np.hypot(goal[0] - start[0], goal[1] - start[1]) < 1e-6:
-        goal = [-start[0] + 0.5, start[1]]
+        goal = [start[0] + (0.5 if start[0] < 0 else -0.5), start[1]]  # stays inside the box
     spec = make_spec(start, goal, peaks, kind, speed, lam)
     prob = load(spec)
     assert load(prob.to_json()) == prob
