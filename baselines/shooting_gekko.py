@@ -50,6 +50,7 @@ from mintex.trajectory import SolverOutput, Trajectory
 @dataclass
 class GekkoOptions:
     guesses: int = 4  # initial guesses for psi0 (each one Gekko solve), cheapest sweep candidates first
+    fallback: int = 4  # further guesses, tried only when none of the first ``guesses`` converged
     seeds: str = "sweep"  # "sweep": guesses from the heading sweep; "uniform": headings around the goal direction
     nodes: int = 61  # time points on tau in [0, 1]
     collocation_nodes: int = 3  # Gekko NODES per interval (2 is first order: 1e-2 symmetry errors at 101 points)
@@ -100,22 +101,44 @@ class ShootingGekko(Solver):
     def config(self) -> dict:
         return {"preset": self.preset, **{f.name: getattr(self.opt, f.name) for f in fields(self.opt)}}
 
-    def _guesses(self, problem: Problem) -> list[tuple[float, float, np.ndarray | None]]:
-        """(psi0, tf, profile (n, 4) of x1, x2, psi, J or None) per guess."""
+    def _guesses(self, problem: Problem, count: int, spread: float,
+                 seeds: str | None = None) -> list[tuple[float, float, np.ndarray | None]]:
+        """(psi0, tf, profile (n, 4) of x1, x2, psi, J or None) for up to ``count`` guesses."""
         o, n = self.opt, self.opt.nodes
         tau = np.linspace(0.0, 1.0, n)
         base = float(np.arctan2(*(problem.xf - problem.x0)[::-1]))
-        if o.seeds == "uniform":
-            offs = np.linspace(-o.spread, o.spread, o.guesses) if o.guesses > 1 else np.zeros(1)
+        if (seeds or o.seeds) == "uniform":
+            offs = np.linspace(-spread, spread, count) if count > 1 else np.zeros(1)
             return [(base + d, problem.distance / problem.speed, None) for d in offs]
         self.ode.problem = problem
-        cands = heading_sweep(self.ode, o.headings, max_candidates=o.guesses)
+        cands = heading_sweep(self.ode, o.headings, max_candidates=count)
         out = []
         for psi0, tc in zip(cands.psi0, cands.t):
             sol = self.ode.integrate(psi0, tc, 1e-8, t_eval=tau * tc)
             if sol.success and sol.y.shape[1] == n:
                 out.append((float(psi0), float(tc), sol.y.T.copy()))
         return out or [(base, problem.distance / problem.speed, None)]
+
+    def _with_fallback(self, problem: Problem, first, still_needed):
+        """The first guesses, then (while ``still_needed()``) up to ``fallback`` more: the next sweep
+        candidates, then headings spread over twice ``spread`` around the start-goal direction on
+        a straight-line profile, skipping headings already tried."""
+        o = self.opt
+        yield from first
+        if not still_needed():
+            return
+        tried = [g[0] for g in first]
+        more = self._guesses(problem, o.guesses + o.fallback, 2 * o.spread)
+        more += self._guesses(problem, o.fallback, 2 * o.spread, seeds="uniform")
+        fresh = []
+        for g in more:
+            if min(abs((g[0] - p + np.pi) % (2 * np.pi) - np.pi) for p in tried) > 1e-3:
+                fresh.append(g)
+                tried.append(g[0])
+        for g in fresh[:o.fallback]:
+            if not still_needed():
+                return
+            yield g
 
     def _solve_one(self, problem: Problem, psi0: float, tf0: float, prof, nodes: int | None = None,
                    trust: float = 0.0):
@@ -198,8 +221,11 @@ class ShootingGekko(Solver):
     def _solve(self, problem: Problem) -> SolverOutput:
         if (why := self.skip(problem)) is not None:
             return SolverOutput.failed(why)
-        guesses = self._guesses(problem)
+        o = self.opt
+        guesses = self._guesses(problem, o.guesses, o.spread)
         best, log = None, []
+        if o.fallback > 0:  # only used if no first guess converges (a generator: computed lazily)
+            guesses = self._with_fallback(problem, guesses, lambda: best is None)
         for i, (psi0, tf0, prof) in enumerate(guesses):
             t0 = time.perf_counter()
             status, msg, traj, cost, profile = self._solve_one(problem, psi0, tf0, prof)

@@ -142,3 +142,13 @@ def test_cli_shooting_gekko_on_a_time_varying_problem_exits_1_with_the_skip_reas
     assert r.returncode == 1, r.stdout + r.stderr
     rec = json.loads(r.stdout)
     assert rec["status"] == "failed" and "static fields only" in rec["message"]
+
+
+def test_gekko_fallback_guesses_come_only_when_needed_and_are_new_headings():
+    g = solver("shooting-gekko", PEAK, guesses=2, fallback=3)
+    first = g._guesses(PEAK, 2, g.opt.spread)
+    assert [x[0] for x in g._with_fallback(PEAK, first, lambda: False)] == [x[0] for x in first]
+    every = [x[0] for x in g._with_fallback(PEAK, first, lambda: True)]
+    assert every[:len(first)] == [x[0] for x in first] and len(every) == len(first) + 3
+    gaps = [abs((a - b + np.pi) % (2 * np.pi) - np.pi) for i, a in enumerate(every) for b in every[:i]]
+    assert min(gaps) > 1e-3  # no heading is tried twice
