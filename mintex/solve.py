@@ -85,9 +85,15 @@ def result_record(name, preset, out: SolverOutput, ev, build, wall) -> dict:
         "flown_cost": ev.flown_cost, "terminal_miss": ev.terminal_miss,
         "workspace_excursion": ev.workspace_excursion,
         "tf": ev.tf, "feasible": ev.feasible,
-        "wall_time_s": wall, "build_time_s": build, "iterations": out.iterations,
+        "wall_time_s": wall, "cpu_s": _cpu(out), "build_time_s": build, "iterations": out.iterations,
         "residuals": ev.residuals, "costate_source": ev.costate_source,
     })
+
+
+def _cpu(out: SolverOutput):
+    """The solver's CPU seconds for the solve (``info["cpu_s"]``, set by ``Solver.run``), else None."""
+    v = (out.info or {}).get("cpu_s")
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
 
 
 def build_parser() -> ArgumentParser:

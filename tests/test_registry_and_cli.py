@@ -64,9 +64,10 @@ def test_solve_cli_end_to_end(tmp_path):
                 "--plot", str(tmp_path / "t.png"))
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    for key in ["solver", "status", "message", "cost", "cost_paper", "replay_cost", "terminal_miss", "tf",
-                "wall_time_s", "residuals"]:
+    for key in ["solver", "status", "message", "cost", "cost_paper", "replay_cost", "flown_cost", "terminal_miss",
+                "tf", "wall_time_s", "cpu_s", "residuals"]:
         assert key in out
+    assert 0 <= out["cpu_s"] <= out["wall_time_s"] + 0.05
     assert out["status"] == "ok" and set(out["residuals"]) == {f"L{k}" for k in range(1, 10)}
     assert (tmp_path / "t.csv").stat().st_size > 0 and (tmp_path / "t.png").stat().st_size > 0
     assert len(r.stdout.strip().splitlines()) == 1
