@@ -53,7 +53,8 @@ benchmark-paper: $(STAMP)
 smoke: $(STAMP)
 	rm -rf runs/smoke reports/smoke
 	$(PY) -m mintex.compare --field paper-static --trials 3 --preset smoke --goal 10 8 --timeout $(TIMEOUT) \
-		--option shooting-gekko.guesses=1 --option shooting-gekko.per_guess_time=10 --out runs/smoke
+		--option shooting-gekko.guesses=1 --option shooting-gekko.fallback=0 \
+		--option shooting-gekko.per_guess_time=10 --out runs/smoke
 	$(PY) -m mintex.report runs/smoke
 
 # Per-solver benchmarks whose printed figures are quoted in the README.
