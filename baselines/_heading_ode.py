@@ -16,6 +16,9 @@ The shooting solvers integrate them with ``scipy.integrate.solve_ivp``.
 :func:`heading_sweep` fans out many initial headings from the start, integrates
 them to a generous horizon and returns the (psi0, t) of every close approach to
 the goal: the candidate extremals that shooting then refines.
+
+:func:`batched_newton` is the damped Newton that refines a whole batch of such candidates
+(square systems, one per row) at once; ``shooting-scipy`` and its wall-arc search use it.
 """
 
 from __future__ import annotations
@@ -381,3 +384,47 @@ class GraphSeed:
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
         target = np.array([np.interp(min(lookahead * self.h, arc[-1]), arc, pts[:, i]) for i in range(2)])
         return float(np.arctan2(*(target - np.asarray(start, float))[::-1]))
+
+
+def batched_newton(evaluate, z, max_iter: int, tol: float, step_limit, patience: int = 4, indexed: bool = False):
+    """Damped Newton on a batch of square systems.  evaluate(z (N,k)) -> (r (N,k), jac (N,k,k))
+    (``indexed``: evaluate(z, rows) and step_limit(z, rows) with the row numbers of z in the batch);
+    a candidate whose residual has not halved in ``patience`` steps is abandoned.
+    Returns (z, r, converged (N,), steps taken)."""
+    n = z.shape[0]
+    r = np.full(z.shape, np.nan)
+    conv = np.zeros(n, dtype=bool)
+    alive = np.ones(n, dtype=bool)
+    best = np.full(n, np.inf)
+    stale = np.zeros(n, dtype=int)
+    iters = 0
+    for it in range(max_iter + 1):
+        idx = np.nonzero(alive & ~conv)[0]
+        if idx.size == 0:
+            break
+        ri, ji = evaluate(z[idx], idx) if indexed else evaluate(z[idx])
+        r[idx] = ri
+        ok = np.isfinite(ri).all(axis=1) & np.isfinite(ji).all(axis=(1, 2)) & (z[idx, -1] > 0)
+        size = np.where(ok, np.abs(np.nan_to_num(ri, nan=np.inf)).max(axis=1), np.inf)
+        improved = size < 0.5 * best[idx]
+        stale[idx] = np.where(improved, 0, stale[idx] + 1)
+        best[idx] = np.minimum(best[idx], size)
+        ok &= stale[idx] < patience
+        alive[idx[~ok]] = False
+        done = ok & (size < tol)
+        conv[idx[done]] = True
+        step_idx = ok & ~done
+        if it == max_iter or not step_idx.any():
+            break
+        iters += 1
+        sel = idx[step_idx]
+        jac, res = ji[step_idx], ri[step_idx]
+        dz = np.zeros_like(res)
+        good = np.abs(np.linalg.det(jac)) > 1e-300
+        if good.any():
+            dz[good] = -np.linalg.solve(jac[good], res[good][..., None])[..., 0]
+        alive[sel[~good]] = False
+        limit = step_limit(z[sel], sel) if indexed else step_limit(z[sel])
+        factor = np.minimum(1.0, np.min(limit / np.maximum(np.abs(dz), 1e-300), axis=1))
+        z[sel] = z[sel] + factor[:, None] * dz
+    return z, r, conv, iters
