@@ -71,7 +71,6 @@ winner, and the counts of the wall search (``n_wall_seeds``, ``n_wall_refined``,
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -430,12 +429,6 @@ class ShootingScipy(Solver):
                            & (x[:, 1] >= c - eps) & (x[:, 1] <= d + eps)))
 
     def solve(self, problem: Problem) -> SolverOutput:
-        cpu0 = time.process_time()
-        out = self._solve(problem)
-        out.info["cpu_s"] = time.process_time() - cpu0
-        return out
-
-    def _solve(self, problem: Problem) -> SolverOutput:
         o, m = self.opt, self.method
         best, iters, info, why = self._interior(problem)
         walls = o.boundary_arcs and isinstance(m, _StaticShooting)

@@ -27,7 +27,7 @@ import math
 from pathlib import Path
 
 from mintex import solvers
-from mintex.evaluate import score
+from mintex.evaluate import credited_cost, score
 from mintex.io import atomic_write_json
 
 CANDIDATES = ("reference", "collocation")  # the default comparison solver: the first available
@@ -76,7 +76,7 @@ def ref_cost(entry: dict) -> float:
     """The entry's credited cost max(cost, flown_cost) (what every delta is computed on), else
     its own cost (caches from before flown costs)."""
     flown = entry.get("flown_cost")
-    return max(float(flown), float(entry["cost"])) if flown is not None else float(entry["cost"])
+    return credited_cost(float(entry["cost"]), float(flown)) if flown is not None else float(entry["cost"])
 
 
 def _failed(message: str) -> dict:

@@ -21,7 +21,6 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
-import shutil
 import signal
 import sys
 import threading
@@ -32,6 +31,7 @@ import numpy as np
 
 from mintex import solvers as registry
 from mintex.cli import ArgumentParser, UsageError, parse_options, run_main
+from mintex.isolation import _remove_tree
 from mintex.problem import Field, Problem, ProblemError
 from mintex.runstore import DELTA_PAPER_BASELINES, ROW_KEYS, RunStore, add_deltas, clean
 
@@ -381,11 +381,7 @@ def _exit_now(code: int = 1) -> None:
                 except OSError:
                     pass
         for _, tmpdir in procs:
-            for i in range(3):  # a just-killed process may still finish a write
-                if not tmpdir or not os.path.lexists(tmpdir):
-                    break
-                shutil.rmtree(tmpdir, ignore_errors=True)
-                time.sleep(0.02 * (i + 1))
+            _remove_tree(tmpdir, tries=3)  # retries: a just-killed process may still finish a write
     finally:
         os._exit(code)
 
