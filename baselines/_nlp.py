@@ -265,7 +265,7 @@ def start_paths(tr: Transcription, problem: Problem, bends=(), fmm_grid: int = 0
     grid (the field's time average for time-varying fields) when ``fmm_grid`` > 0."""
     out = []
     if fmm_grid:
-        from baselines._eikonal import seed_path
+        from mintex.eikonal import seed_path
 
         out.append(("fmm", seed_path(problem, fmm_grid)[0]))
     if straight:

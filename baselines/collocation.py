@@ -4,7 +4,7 @@ The NLP (see :mod:`baselines._nlp`) is built once per field; every endpoint pair
 only sets the start/goal parameters and an initial guess.  Each pair is solved
 from several guesses and the cheapest converged solution is returned:
 
-- ``fmm``: the fast-marching path (:mod:`baselines._eikonal`) on a coarse grid
+- ``fmm``: the fast-marching path (:mod:`mintex.eikonal`) on a coarse grid
   (static fields: the Eikonal optimum; time-varying fields: the path for the
   time-averaged field, a heuristic guess);
 - ``straight``: the start-goal segment;

@@ -1,7 +1,7 @@
 """`reference`: the best path we can certify (static fields) or the best we know (time-varying).
 
 Static fields: fast marching solves the Eikonal equation |grad T| = (lam + c)/v
-on a fine grid (:mod:`baselines._eikonal`); its traced path lies in the basin of
+on a fine grid (:mod:`mintex.eikonal`); its traced path lies in the basin of
 the global optimum up to grid error.  That path and a set of generic guesses
 (straight line, lateral detours) are solved with the Hermite-Simpson NLP on the
 N = 100 mesh, and the ``polish`` cheapest distinct results are re-solved on a
@@ -85,11 +85,12 @@ class Reference(Solver):
     def solve(self, problem: Problem) -> SolverOutput:
         import numpy as np
 
-        from baselines import _eikonal, _nlp
+        from baselines import _nlp
+        from mintex import eikonal
 
         cfg, tv = self.cfg, problem.field.time_varying
-        tt = _eikonal.travel_time(problem, cfg.fmm_grid)
-        fmm_path, fmm_cost = _eikonal.trace_path(tt, problem), tt.at(problem.start)
+        tt = eikonal.travel_time(problem, cfg.fmm_grid)
+        fmm_path, fmm_cost = eikonal.trace_path(tt, problem), tt.at(problem.start)
         bends = cfg.bends or (TV_BENDS if tv else STATIC_BENDS)
         paths = [("fmm", fmm_path)] + _nlp.start_paths(self.coarse, problem, bends, 0, True)
         _, attempts = _nlp.multistart(self.coarse, problem, paths)

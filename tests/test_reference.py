@@ -24,7 +24,7 @@ def reference(problem, **options):
 
 
 def test_eikonal_travel_time_is_exact_on_a_uniform_field():
-    from baselines._eikonal import seed_path
+    from mintex.eikonal import seed_path
 
     path, cost = seed_path(UNIFORM, 201)
     exact = (UNIFORM.lam + 1.0) * UNIFORM.distance / UNIFORM.speed

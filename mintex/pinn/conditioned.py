@@ -306,65 +306,15 @@ def _sample_conditions(kind, problem: Problem, goal, n, gen, cfg, device, dtype)
 def fmm_paths(problem: Problem, starts, goal, n_tau: int, grid: int = 201) -> np.ndarray:
     """Teacher paths from ``starts`` (M, 2) to ``goal`` by fast marching: (M, n_tau, 2), uniform in arc length.
 
-    Solves |grad T| = (lam + c)/v on a grid (scikit-fmm, second order; a time-varying
-    field is frozen at its time average 0.75 a0) and follows -grad T from every start
-    at once.  Fast marching is global, so the paths lie near the globally optimal ones."""
-    import dataclasses as dc
+    :mod:`mintex.eikonal` solves |grad T| = (lam + c)/v on a ``grid`` x ``grid`` grid (a
+    time-varying field frozen at its time average 0.75 a0) and follows -grad T from every
+    start at once.  Fast marching is global, so the paths lie near the globally optimal ones."""
+    from mintex import eikonal
 
-    import skfmm
-
-    f = problem.field
-    if f.time_varying:
-        f = dc.replace(f, kind="static", scale=0.75 * f.scale)
+    tt = eikonal.travel_time(problem, grid, goal=goal)
     (a, b), (c, d) = problem.workspace
-    g1, g2 = np.linspace(a, b, grid), np.linspace(c, d, grid)
-    X1, X2 = np.meshgrid(g1, g2)  # (n2, n1)
-    h1, h2 = g1[1] - g1[0], g2[1] - g2[0]
-    cost = problem.lam + threat.value(f, X1, X2, 0.0)
-    r = np.hypot(X1 - goal[0], X2 - goal[1])
-    r0 = 1.5 * max(h1, h2)
-    T = np.ma.filled(skfmm.travel_time(r - r0, problem.speed / cost, dx=(h2, h1), order=2), 0.0)
-    T = np.where(r <= r0, 0.0, T)
-    G2, G1 = np.gradient(T, g2, g1)
-
-    def direction(x):  # (M, 2) -> unit -grad T, bilinear
-        u = np.clip((x[:, 0] - a) / h1, 0, grid - 1.000001)
-        w = np.clip((x[:, 1] - c) / h2, 0, grid - 1.000001)
-        i, j = u.astype(int), w.astype(int)
-        fu, fw = u - i, w - j
-        out = []
-        for G in (G1, G2):
-            out.append((1 - fw) * ((1 - fu) * G[j, i] + fu * G[j, i + 1])
-                       + fw * ((1 - fu) * G[j + 1, i] + fu * G[j + 1, i + 1]))
-        g = -np.stack(out, -1)
-        return g / np.maximum(np.linalg.norm(g, axis=-1, keepdims=True), 1e-12)
-
-    goal = np.asarray(goal, float)
-    x = np.array(starts, float)
-    step = 0.5 * min(h1, h2)
-    lo, hi = np.array([a, c]), np.array([b, d])
-    pts = [x.copy()]
-    done = np.linalg.norm(x - goal, axis=-1) <= 2 * r0
-    for _ in range(int(4 * np.hypot(b - a, d - c) / step)):
-        if done.all():
-            break
-        k = direction(x)
-        nxt = np.clip(x + step * direction(np.clip(x + 0.5 * step * k, lo, hi)), lo, hi)
-        x = np.where(done[:, None], x, nxt)
-        done |= np.linalg.norm(x - goal, axis=-1) <= 2 * r0
-        pts.append(x.copy())
-    pts.append(np.broadcast_to(goal, x.shape).copy())
-    P = np.stack(pts, 1)  # (M, K, 2), finished paths repeat their last point
-    seg = np.linalg.norm(np.diff(P, axis=1), axis=-1)
-    s = np.concatenate([np.zeros((P.shape[0], 1)), np.cumsum(seg, 1)], 1)
-    tau = np.linspace(0.0, 1.0, n_tau)
-    out = np.empty((P.shape[0], n_tau, 2))
-    for m in range(P.shape[0]):
-        keep = np.concatenate([[True], seg[m] > 1e-12])
-        sm = s[m, keep] / max(s[m, -1], 1e-12)
-        out[m, :, 0] = np.interp(tau, sm, P[m, keep, 0])
-        out[m, :, 1] = np.interp(tau, sm, P[m, keep, 1])
-    return out
+    max_steps = int(8 * np.hypot(b - a, d - c) / tt.spacing)  # four diagonals at half-spacing steps
+    return eikonal.resample(eikonal.trace_paths(tt, problem.workspace, starts, goal, max_steps=max_steps), n_tau)
 
 
 def _teacher(kind, problem: Problem, goal, cfg, gen, dtype):

@@ -1,0 +1,158 @@
+"""Fast-marching seed paths: the Eikonal equation |grad T| = (lam + c) / v solved with scikit-fmm.
+
+For a static field the optimal cost-to-go from any point to the goal is the
+viscosity solution T of |grad T(x)| = (lam + c(x)) / v, T(goal) = 0 (a vehicle at
+constant speed v pays (lam + c)/v per metre).  :func:`travel_time` computes T on a
+regular grid with fast marching (first or second order upwind, the goal carved
+out as a small disc whose inside is pre-timed), and :func:`trace_path` follows
+-grad T from the start down to the goal (:func:`trace_paths`: from many starts at
+once).  Fast marching is a global method: up to grid error the traced path lies in
+the basin of the global optimum, so it is the seed the collocation solvers polish
+and the teacher of the conditioned PINNs' warm start.  It lives in ``mintex``
+because solvers of both families use it (``baselines`` and ``mintex.pinn``).
+
+    T = travel_time(problem, n=301)
+    path = trace_path(T, problem)          # (m, 2) from start to goal
+    cost = T.at(problem.start)             # estimate of the optimal J
+    P = trace_paths(T, problem.workspace, starts, goal)   # (M, K, 2), for many starts
+
+A time-varying field can be seeded the same way from a frozen snapshot of the
+field (e.g. its time average): the path is then only a guess, not an optimum.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mintex import threat
+from mintex.problem import Field, Problem
+
+
+@dataclass
+class TravelTime:
+    """T on the grid: T[j, i] at (x1 = g1[i], x2 = g2[j]); units are cost (= time-weighted threat)."""
+
+    g1: np.ndarray  # (n1,)
+    g2: np.ndarray  # (n2,)
+    T: np.ndarray  # (n2, n1)
+
+    @property
+    def spacing(self) -> float:
+        return float(min(self.g1[1] - self.g1[0], self.g2[1] - self.g2[0]))
+
+    def _interp(self, values):
+        from scipy.interpolate import RegularGridInterpolator
+
+        return RegularGridInterpolator((self.g2, self.g1), values, bounds_error=False, fill_value=None)
+
+    def at(self, x) -> float:
+        x = np.asarray(x, float)
+        return float(self._interp(self.T)([[x[1], x[0]]])[0])
+
+
+def mean_field(field: Field) -> Field:
+    """The static field whose peak weights equal the time average of the time-varying ones (0.75 a0)."""
+    from dataclasses import replace
+
+    if not field.time_varying:
+        return field
+    return replace(field, kind="static", scale=0.75 * field.scale)
+
+
+def travel_time(problem: Problem, n: int = 301, order: int = 2, field: Field | None = None,
+                goal=None) -> TravelTime:
+    """Solve |grad T| = (lam + c)/v from the goal on an n x n grid of the workspace (static field;
+    a time-varying field is replaced by ``field`` or by its time average); ``goal`` overrides the
+    problem's goal."""
+    import skfmm
+
+    goal = np.asarray(problem.goal if goal is None else goal, float)
+
+    f = field if field is not None else mean_field(problem.field)
+    (a, b), (c, d) = problem.workspace
+    g1, g2 = np.linspace(a, b, n), np.linspace(c, d, n)
+    X1, X2 = np.meshgrid(g1, g2)  # (n2, n1)
+    dx = (g1[1] - g1[0], g2[1] - g2[0])
+    speed = problem.speed / (problem.lam + threat.value(f, X1, X2, 0.0))  # metres per unit cost
+    r0 = 1.5 * max(dx)
+    phi = np.hypot(X1 - goal[0], X2 - goal[1]) - r0
+    T = skfmm.travel_time(phi, speed, dx=(dx[1], dx[0]), order=order)
+    T = np.ma.filled(T, 0.0)
+    # Inside the disc (and on its rim) T is the straight-line cost to the goal.
+    c_goal = problem.lam + float(threat.value(f, goal[0], goal[1], 0.0))
+    r = np.hypot(X1 - goal[0], X2 - goal[1])
+    T = np.where(phi <= 0, r * c_goal / problem.speed, T + r0 * c_goal / problem.speed)
+    return TravelTime(g1, g2, np.asarray(T, float))
+
+
+def _bilinear(tt: TravelTime, values: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Bilinear interpolation of a grid array at points x (..., 2) (clamped to the grid)."""
+    g1, g2 = tt.g1, tt.g2
+    u = np.clip((x[..., 0] - g1[0]) / (g1[1] - g1[0]), 0.0, g1.size - 1.000001)
+    w = np.clip((x[..., 1] - g2[0]) / (g2[1] - g2[0]), 0.0, g2.size - 1.000001)
+    i, j = u.astype(int), w.astype(int)
+    fu, fw = u - i, w - j
+    v = values
+    lower = (1 - fu) * v[j, i] + fu * v[j, i + 1]
+    upper = (1 - fu) * v[j + 1, i] + fu * v[j + 1, i + 1]
+    return (1 - fw) * lower + fw * upper
+
+
+def trace_paths(tt: TravelTime, workspace, starts, goal, step: float | None = None,
+                max_steps: int = 20000) -> np.ndarray:
+    """Follow -grad T from every start (M, 2) at once (midpoint rule, step ``step`` or half the
+    grid spacing) until it is within two grid spacings of the goal, then add the goal:
+    (M, K, 2), start and goal included; a path that arrived early repeats its last point."""
+    h = step or 0.5 * tt.spacing
+    G2, G1 = np.gradient(tt.T, tt.g2, tt.g1)
+    (a, b), (c, d) = workspace
+    lo, hi = np.array([a, c]), np.array([b, d])
+    goal = np.asarray(goal, float)
+
+    def direction(x):  # (M, 2) -> unit -grad T (towards the goal where the gradient vanishes)
+        g = np.stack([_bilinear(tt, G1, x), _bilinear(tt, G2, x)], -1)
+        n = np.hypot(g[:, 0], g[:, 1])[:, None]
+        to_goal = goal - x
+        to_goal = to_goal / np.maximum(np.hypot(to_goal[:, 0], to_goal[:, 1])[:, None], 1e-12)
+        return np.where(n < 1e-12, to_goal, -g / np.maximum(n, 1e-300))
+
+    x = np.array(starts, float).reshape(-1, 2)
+    pts = [x.copy()]
+    done = np.hypot(*(goal - x).T) <= 2.0 * tt.spacing
+    for _ in range(max_steps):
+        if done.all():
+            break
+        k = direction(x)
+        nxt = np.clip(x + h * direction(np.clip(x + 0.5 * h * k, lo, hi)), lo, hi)
+        x = np.where(done[:, None], x, nxt)
+        done |= np.hypot(*(goal - x).T) <= 2.0 * tt.spacing
+        pts.append(x.copy())
+    pts.append(np.broadcast_to(goal, x.shape).copy())
+    return np.stack(pts, 1)
+
+
+def trace_path(tt: TravelTime, problem: Problem, step: float | None = None, max_steps: int = 20000) -> np.ndarray:
+    """Follow -grad T from the start to the goal (midpoint rule); (m, 2) points, start and goal included."""
+    return trace_paths(tt, problem.workspace, problem.x0[None], problem.xf, step, max_steps)[0]
+
+
+def resample(paths: np.ndarray, n: int) -> np.ndarray:
+    """Paths (M, K, 2) resampled at n points uniform in arc length: (M, n, 2)."""
+    seg = np.linalg.norm(np.diff(paths, axis=1), axis=-1)
+    s = np.concatenate([np.zeros((paths.shape[0], 1)), np.cumsum(seg, 1)], 1)
+    tau = np.linspace(0.0, 1.0, n)
+    out = np.empty((paths.shape[0], n, 2))
+    for m in range(paths.shape[0]):
+        keep = np.concatenate([[True], seg[m] > 1e-12])
+        sm = s[m, keep] / max(s[m, -1], 1e-12)
+        out[m, :, 0] = np.interp(tau, sm, paths[m, keep, 0])
+        out[m, :, 1] = np.interp(tau, sm, paths[m, keep, 1])
+    return out
+
+
+def seed_path(problem: Problem, n: int = 301, order: int = 2, field: Field | None = None):
+    """(path (m, 2), estimated cost) of the fast-marching seed for this problem's endpoints."""
+    tt = travel_time(problem, n, order, field)
+    return trace_path(tt, problem), tt.at(problem.start)
