@@ -26,8 +26,9 @@ field's path, so the answer is a local one).
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
+from mintex.options import apply_options
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
 from mintex.trajectory import SolverOutput
@@ -47,30 +48,10 @@ class CollocationConfig:
 
     @staticmethod
     def from_options(preset: str, options: dict) -> CollocationConfig:
-        cfg = CollocationConfig(fallback_only=(preset == "fast"))
-        names = {f.name: f for f in fields(CollocationConfig)}
-        for key, value in options.items():
-            if key not in names:
-                raise ValueError(f"option {key!r}: unknown (choose from {', '.join(names)})")
-            setattr(cfg, key, _coerce(key, value, type(getattr(cfg, key))))
+        cfg = apply_options(CollocationConfig(fallback_only=(preset == "fast")), options)
         if cfg.N < 2:
             raise ValueError(f"option N = {cfg.N}: must be >= 2")
         return cfg
-
-
-def _coerce(key, value, kind):
-    try:
-        if kind is bool:
-            if isinstance(value, str):
-                if value.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError
-                return value.lower() in ("true", "1")
-            return bool(value)
-        if kind is tuple:
-            return tuple(float(v) for v in (value if isinstance(value, (list, tuple)) else [value]))
-        return kind(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"option {key} = {value!r}: expected {kind.__name__}") from None
 
 
 @register

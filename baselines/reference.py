@@ -21,8 +21,9 @@ reference, not a certified one (``info["certified"] = False``).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
+from mintex.options import apply_options
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
 from mintex.trajectory import SolverOutput
@@ -43,19 +44,7 @@ class ReferenceConfig:
 
     @staticmethod
     def from_options(options: dict) -> ReferenceConfig:
-        cfg = ReferenceConfig()
-        kinds = {f.name: type(getattr(cfg, f.name)) for f in fields(ReferenceConfig)}
-        for key, value in options.items():
-            if key not in kinds:
-                raise ValueError(f"option {key!r}: unknown (choose from {', '.join(kinds)})")
-            try:
-                if kinds[key] is tuple:
-                    value = tuple(float(v) for v in (value if isinstance(value, (list, tuple)) else [value]))
-                else:
-                    value = kinds[key](value)
-            except (TypeError, ValueError):
-                raise ValueError(f"option {key} = {value!r}: expected {kinds[key].__name__}") from None
-            setattr(cfg, key, value)
+        cfg = apply_options(ReferenceConfig(), options)
         if cfg.N < 2 or cfg.N_fine < 2:
             raise ValueError(f"options N = {cfg.N}, N_fine = {cfg.N_fine}: must be >= 2")
         return cfg

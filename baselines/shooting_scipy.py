@@ -88,6 +88,7 @@ from baselines._heading_ode import (
 from baselines._heading_ode import batched_newton as _newton
 from baselines._wall_arcs import WallArcs
 from mintex import threat
+from mintex.options import apply_options
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
 from mintex.trajectory import SolverOutput, Trajectory
@@ -133,20 +134,7 @@ class ShootingOptions:
 
     @staticmethod
     def parse(options: dict) -> ShootingOptions:
-        names = {f.name: f for f in fields(ShootingOptions)}
-        out = ShootingOptions()
-        for key, value in options.items():
-            if key not in names:
-                raise ValueError(f"unknown option {key!r} (known: {', '.join(names)})")
-            default = getattr(out, key)
-            if isinstance(default, tuple):
-                value = tuple(float(v) for v in (value if isinstance(value, (list, tuple)) else [value]))
-            elif isinstance(default, bool):
-                value = value if isinstance(value, bool) else str(value).lower() in ("1", "true", "yes")
-            else:
-                value = type(default)(value)
-            setattr(out, key, value)
-        return out
+        return apply_options(ShootingOptions(), options)
 
 
 def _wrap(a):

@@ -8,7 +8,9 @@ Writes ``reports/NAME/`` (or DIR):
 - ``table1_loss_weights``: the paper's loss weights (Table I);
 - ``table2_static`` or ``table3_time_varying``: mean and sigma of the unweighted L1-L9 and of
   delta (the paper's definition, ``delta_paper``) per solver over its ``ok`` rows, beside the
-  paper's published values (Tables II/III);
+  paper's published values (Tables II/III); ``..._interior``: the same over the trials whose
+  best path stays ``WALL_CLEARANCE`` inside the box (on the others the optimum rides a wall and
+  the unconstrained co-state equations L5, L6 cannot hold);
 - ``table_solvers``: success rate, median/p90 wall time, median CPU time, delta mean/median/max,
   miss distance, build/training time and, for conditioned PINNs, the break-even query count;
 - figures (PNG + PDF): per-trial panels (Figs. 1-2), all solvers' paths for one trial,
@@ -33,6 +35,7 @@ from mintex.presets import paper_results
 from mintex.residuals import LOSS_NAMES
 from mintex.runstore import RunStore
 
+WALL_CLEARANCE = 0.05  # m: a best path closer than this to the box edge "rides a wall" (interior tables)
 CONDITIONED = ("pinn-x0", "pinn-pair")  # answer many pairs from one training: break-even applies
 MULTIPATH_ORDER = ("pinn-pair", "pinn-x0", "pinn", "reference", "collocation", "shooting-scipy", "shooting-gekko")
 
@@ -99,6 +102,24 @@ def residual_table(rows: list[dict], solvers: list[str], kind: str) -> pd.DataFr
             rec[f"{s}_mean"], rec[f"{s}_std"] = mean(vals), std(vals)
         out.append(rec)
     return pd.DataFrame(out)
+
+
+def interior_trials(store: RunStore, rows: list[dict], clearance: float | None = None) -> list[int]:
+    """Trials whose best path (the stored trajectory of a feasible row with delta = 0) stays at least
+    ``clearance`` metres inside the workspace box.  On the others the optimum rides a wall, where the
+    *unconstrained* co-state equations (L5, L6) do not hold for any correct solver."""
+    clearance = WALL_CLEARANCE if clearance is None else clearance
+    (a, b), (c, d) = store.problem().workspace
+    out = []
+    for t in sorted({r["trial"] for r in rows}):
+        best = [r for r in rows if r["trial"] == t and r.get("feasible") and r.get("delta") == 0.0]
+        traj = store.load_trajectory(t, best[0]["solver"]) if best else None
+        if traj is None:
+            continue
+        x = np.asarray(traj.x)
+        if min((x[:, 0] - a).min(), (b - x[:, 0]).min(), (x[:, 1] - c).min(), (d - x[:, 1]).min()) >= clearance:
+            out.append(t)
+    return out
 
 
 def solver_table(rows: list[dict], solvers: list[str]) -> pd.DataFrame:
@@ -306,6 +327,17 @@ def make_report(run, out=None, figures: bool = True) -> Path:
         f"Mean and sigma of the unweighted L1-L9 and of delta (paper definition: right-Riemann cost vs "
         f"the first of {', '.join(config.get('paper_baselines') or ['-'])} that solved the trial) per solver "
         f"over its ok rows, beside the paper's {label} (CSV in plain units; LaTeX losses x 1e-3).", res))
+    inner = set(interior_trials(store, rows))
+    if inner and len(inner) < len({r["trial"] for r in rows}):
+        ires = residual_table([r for r in rows if r["trial"] in inner], solvers, kind)
+        tables.append((write_table(out, f"{stem}_interior", ires, to_latex(
+            ires, f"As {label}, over the {len(inner)} trials whose best path stays at least "
+                  f"{WALL_CLEARANCE:g} m inside the workspace (on the others it rides a wall).", f"tab:{stem}-interior",
+            scale_rows=set(LOSS_NAMES), scale=1e3, headers=heads)),
+            f"The same over the {len(inner)} of {len({r['trial'] for r in rows})} trials whose best path stays "
+            f"at least {WALL_CLEARANCE:g} m inside the box. On the other trials the optimum rides a wall of the "
+            "workspace, where the unconstrained co-state equations (L5, L6) do not hold for any correct "
+            "solver, so their residuals say nothing about a solver's accuracy.", ires))
     comp = solver_table(rows, solvers)
     tables.append((write_table(out, "table_solvers", comp, to_latex(
         comp, f"Solver comparison on {len({r['trial'] for r in rows})} trials ({kind.replace('_', '-')} field).",

@@ -117,6 +117,30 @@ def test_residual_table_matches_rows_and_paper(rep):
     assert w.loc["Static", "w_L1"] == 100 and w.loc["Time-varying", "w_L7"] == 75
 
 
+def test_interior_table_covers_the_trials_whose_best_path_keeps_off_the_walls(run, tmp_path, monkeypatch):
+    from mintex.runstore import RunStore
+
+    store = RunStore(run)
+    rows = store.rows()
+    (a, b), (c, d) = store.problem().workspace
+    clear = {}
+    for t in sorted({r["trial"] for r in rows}):
+        best = next(r for r in rows if r["trial"] == t and r["feasible"] and r["delta"] == 0.0)
+        x = store.load_trajectory(t, best["solver"]).x
+        clear[t] = min((x[:, 0] - a).min(), (b - x[:, 0]).min(), (x[:, 1] - c).min(), (d - x[:, 1]).min())
+    cut = float(np.median(list(clear.values())))  # a clearance that some trials' best paths keep, some not
+    inner = {t for t, v in clear.items() if v >= cut}
+    assert 0 < len(inner) < len(clear)
+    monkeypatch.setattr(report, "WALL_CLEARANCE", cut)
+    assert report.interior_trials(store, rows) == sorted(inner)
+    out = tmp_path / "rep"
+    assert report.main([str(run), "--out", str(out), "--no-figures"]) == 0
+    t = pd.read_csv(out / "table2_static_interior.csv").set_index("metric")
+    vals = [r["L1"] for r in rows if r["solver"] == "fake-arc" and r["status"] == "ok" and r["trial"] in inner]
+    assert t.loc["L1", "fake-arc_mean"] == pytest.approx(np.mean(vals), rel=1e-9, abs=1e-300)
+    assert "table2_static_interior.csv" in (out / "index.md").read_text()
+
+
 def test_every_table_and_figure_exists_and_is_indexed(rep):
     out, rows = rep
     index = (out / "index.md").read_text()

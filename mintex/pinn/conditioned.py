@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from mintex import threat
+from mintex.options import apply_options, check_choice
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
 from mintex.trajectory import SolverOutput, Trajectory
@@ -103,27 +104,9 @@ def resolve_config(preset: str, options: dict | None = None) -> ConditionedConfi
     """The preset's config with ``options`` applied; unknown keys raise ValueError."""
     if preset not in PRESETS:
         raise ValueError(f"preset {preset!r}: choose from {', '.join(PRESETS)}")
-    cfg = ConditionedConfig(**PRESETS[preset])
-    names = {f.name: f for f in dataclasses.fields(ConditionedConfig)}
-    for key, value in (options or {}).items():
-        if key in SOLVER_OPTIONS:
-            continue
-        if key not in names:
-            raise ValueError(f"option {key!r}: unknown (known: {', '.join([*SOLVER_OPTIONS, *names])})")
-        kind = type(getattr(cfg, key))
-        if kind is bool:
-            ok = isinstance(value, bool)
-        elif kind is float:
-            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-        else:
-            ok = isinstance(value, kind) and not isinstance(value, bool)
-        if not ok:
-            raise ValueError(f"option {key}={value!r}: expected {kind.__name__}")
-        setattr(cfg, key, kind(value))
-    if cfg.warm_start not in ("fmm", "line"):
-        raise ValueError(f"option warm_start={cfg.warm_start!r}: choose fmm or line")
-    if cfg.dtype not in ("float32", "float64"):
-        raise ValueError(f"option dtype={cfg.dtype!r}: choose float32 or float64")
+    cfg = apply_options(ConditionedConfig(**PRESETS[preset]), options, skip=SOLVER_OPTIONS)
+    check_choice("warm_start", cfg.warm_start, ("fmm", "line"))
+    check_choice("dtype", cfg.dtype, ("float32", "float64"))
     for key in ("width", "depth", "costate_width", "costate_depth", "batch", "n_tau"):
         if getattr(cfg, key) < 1:
             raise ValueError(f"option {key}={getattr(cfg, key)}: must be >= 1")

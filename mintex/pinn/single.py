@@ -29,7 +29,6 @@ Both return a :class:`TrainResult`; :mod:`mintex.pinn.solver` wraps it as a solv
 from __future__ import annotations
 
 import csv
-import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -40,6 +39,7 @@ from torch import nn
 from torch.func import jvp
 
 from mintex import threat
+from mintex.options import apply_options, check_choice
 from mintex.pinn.losses import (
     TERM_NAMES,
     Annealer,
@@ -141,36 +141,10 @@ PRESET_CONFIGS = {"fast": FastConfig, "paper": PaperConfig, "smoke": SmokeConfig
 
 def make_config(preset: str, options: dict | None = None):
     """The preset's config with ``options`` applied; unknown keys or bad types raise ValueError."""
-    cls = PRESET_CONFIGS[preset]
-    cfg = cls()
-    names = {f.name: f for f in dataclasses.fields(cls)}
-    for key, value in (options or {}).items():
-        if key not in names:
-            raise ValueError(f"option {key!r}: unknown for preset {preset} (known: {', '.join(names)})")
-        default = getattr(cfg, key)
-        try:
-            if isinstance(default, bool):
-                if not isinstance(value, bool):
-                    raise TypeError
-            elif isinstance(default, int):
-                if isinstance(value, bool) or float(value) != int(value):
-                    raise TypeError
-                value = int(value)
-            elif isinstance(default, float):
-                value = float(value)
-            elif isinstance(default, tuple):
-                value = tuple(float(v) for v in (value if isinstance(value, (list, tuple)) else [value]))
-            elif isinstance(default, str):
-                value = str(value)
-        except (TypeError, ValueError):
-            raise ValueError(f"option {key}={value!r}: expected {type(default).__name__}") from None
-        setattr(cfg, key, value)
-    if cfg.device not in ("auto", "cpu", "cuda"):
-        raise ValueError(f"option device={cfg.device!r}: choose auto, cpu or cuda")
-    if getattr(cfg, "derivatives", "jvp") not in ("tangent", "jvp"):
-        raise ValueError(f"option derivatives={cfg.derivatives!r}: choose tangent or jvp")
-    if cfg.dtype not in ("float32", "float64"):
-        raise ValueError(f"option dtype={cfg.dtype!r}: choose float32 or float64")
+    cfg = apply_options(PRESET_CONFIGS[preset](), options, context=f" for preset {preset}")
+    check_choice("device", cfg.device, ("auto", "cpu", "cuda"))
+    check_choice("derivatives", getattr(cfg, "derivatives", "jvp"), ("tangent", "jvp"))
+    check_choice("dtype", cfg.dtype, ("float32", "float64"))
     return cfg
 
 

@@ -1,0 +1,75 @@
+"""Solver options: a typed dataclass config updated from a ``{key: value}`` dict.
+
+Every solver keeps its options as fields of a dataclass (the defaults, with a comment
+each) and builds its config with :func:`apply_options`, so every solver accepts the same
+value forms and rejects bad ones with the same one-line messages:
+
+    option 'widht': unknown (known: width, depth, ...)
+    option epochs = 'many': expected int
+
+Values come from Python callers or from ``--option KEY=VALUE`` (parsed as JSON when it
+parses, else a string; :func:`mintex.cli.parse_options`).  Accepted forms, by the type of
+the field's default: bool — true/false, or the strings true/false/yes/no/1/0; int — an
+integer, an integral float or a numeric string; float — a number or a numeric string;
+tuple — a list or a single number (floats); str — a string.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+_TRUE, _FALSE = ("true", "yes", "1"), ("false", "no", "0")
+
+
+def coerce(value, default):
+    """``value`` converted to the type of ``default``; TypeError / ValueError if it is not of that kind."""
+    if isinstance(default, bool):
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, int) and value in (0, 1):
+            return bool(value)
+        if isinstance(value, str) and value.lower() in _TRUE + _FALSE:
+            return value.lower() in _TRUE
+        raise TypeError
+    if isinstance(value, bool):  # True is an int to Python, never a number here
+        raise TypeError
+    if isinstance(default, int):
+        number = float(value)
+        if number != int(number):
+            raise ValueError
+        return int(number)
+    if isinstance(default, float):
+        return float(value)
+    if isinstance(default, tuple):
+        return tuple(float(v) for v in (value if isinstance(value, (list, tuple)) else [value]))
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise TypeError
+        return value
+    return type(default)(value)
+
+
+def apply_options(cfg, options: dict | None, skip=(), context: str = ""):
+    """Set the dataclass instance ``cfg``'s fields from ``options`` and return it.  Keys in
+    ``skip`` are left alone (the caller handles them); an unknown key or a value of the wrong
+    kind raises ValueError with a one-line message (``context`` goes after "unknown", e.g.
+    " for preset fast")."""
+    names = [f.name for f in dataclasses.fields(cfg)]
+    for key, value in (options or {}).items():
+        if key in skip:
+            continue
+        if key not in names:
+            raise ValueError(f"option {key!r}: unknown{context} (known: {', '.join([*skip, *names])})")
+        default = getattr(cfg, key)
+        try:
+            setattr(cfg, key, coerce(value, default))
+        except (TypeError, ValueError, OverflowError):
+            raise ValueError(f"option {key} = {value!r}: expected {type(default).__name__}") from None
+    return cfg
+
+
+def check_choice(key: str, value, choices) -> None:
+    """ValueError unless ``value`` is one of ``choices``."""
+    if value not in choices:
+        raise ValueError(f"option {key} = {value!r}: choose {', '.join(map(str, choices[:-1]))} or {choices[-1]}"
+                         if len(choices) > 1 else f"option {key} = {value!r}: must be {choices[0]}")
