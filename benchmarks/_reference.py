@@ -10,11 +10,14 @@ pair that needs solving), scoring each output with :func:`mintex.evaluate.score`
 Results can be cached in a JSON file (``--reference-cache FILE``) so that a rerun solves only
 new pairs.  The file maps ``"{solver}|{field id}|{x0},{y0}|{xf},{yf}"`` (field id: the first
 10 hex digits of the SHA-1 of the field's sorted JSON; coordinates ``%.9g``) to
-``{"cost", "flown_cost", "feasible", "wall_s", "status", "excursion", "cpu_s"}``.  That is the key
+``{"cost", "flown_cost", "feasible", "wall_s", "status", "excursion", "clearance", "cpu_s"}``
+(clearance: the least distance of the solver's path from the box edges,
+:func:`mintex.evaluate.wall_clearance`).  That is the key
 ``conditioned.py`` always wrote; the key ``pinn.py`` wrote before this module
 (``"{solver}|{12-digit field id}|{x0},{y0},{xf},{yf}"``) is still read, so both scripts' old
 cache files keep working (and one file can serve both).  Entries from before the evaluator
-checked the workspace have no ``excursion``; from before CPU timing, no ``cpu_s``; from before
+checked the workspace have no ``excursion``; from before CPU timing, no ``cpu_s``; from
+before clearances, no ``clearance`` (those pairs count as unknown in the interior statistics); from before
 flown costs, no ``flown_cost`` (:func:`ref_cost`, max(cost, flown_cost), then uses ``cost``:
 the reference's own cost is within 1e-5 of its flown cost on the pairs checked).  A build failure is never cached.
 """
@@ -27,7 +30,7 @@ import math
 from pathlib import Path
 
 from mintex import solvers
-from mintex.evaluate import credited_cost, score
+from mintex.evaluate import credited_cost, score, wall_clearance
 from mintex.io import atomic_write_json
 
 CANDIDATES = ("reference", "collocation")  # the default comparison solver: the first available
@@ -82,7 +85,7 @@ def ref_cost(entry: dict) -> float:
 def _failed(message: str) -> dict:
     nan = float("nan")
     return {"cost": nan, "flown_cost": nan, "feasible": False, "wall_s": nan, "status": "failed", "excursion": nan,
-            "cpu_s": None, "message": message}
+            "clearance": None, "cpu_s": None, "message": message}
 
 
 def reference_results(name: str, base, starts, goals, timeout: float, cache_path="", *,
@@ -128,9 +131,10 @@ def reference_results(name: str, base, starts, goals, timeout: float, cache_path
             res, wall = worker.solve(prob, timeout)
             ev = score(prob, res)
             cpu = res.info.get("cpu_s") if res.info else None
+            clear = wall_clearance(prob.workspace, res.trajectory.x) if res.trajectory is not None else None
             cache[key] = {"cost": ev.cost, "flown_cost": ev.flown_cost, "feasible": ev.feasible, "wall_s": wall,
                           "status": res.status,
-                          "excursion": ev.workspace_excursion,
+                          "excursion": ev.workspace_excursion, "clearance": clear,
                           "cpu_s": cpu if isinstance(cpu, (int, float)) and math.isfinite(cpu) else None}
             if progress:
                 print(f"  {name} {k + 1}/{n}: J = {ev.cost:.5g} ({res.status}, {wall:.1f} s)", flush=True)

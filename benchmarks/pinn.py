@@ -16,7 +16,10 @@ replayed terminal miss, workspace excursion (metres the path or its replay leave
 box); then the summary: median training time, mean / median / max delta (pairs where
 both are feasible: miss <= 0.05 m and excursion <= 0.05 m), the feasible count with the
 pairs failing on miss and on excursion, median miss, and the unweighted L1-L9 means
-beside the paper's Table II (``mintex/data/paper_results.json``).  Cached comparison
+beside the paper's Table II (``mintex/data/paper_results.json``), over all pairs and over the
+interior pairs (the comparison solver's path keeps ``mintex.report.WALL_CLEARANCE`` off the
+box edges; on the others the optimum rides a wall, where the co-state residuals L5, L6 cannot
+vanish for any solver).  Cached comparison
 results from before the evaluator checked the workspace carry no excursion; those are
 shown as unknown (nan) and their cached ``feasible`` (miss only) is used.
 """
@@ -40,6 +43,7 @@ from mintex.evaluate import MISS_TOL, score  # noqa: E402
 from mintex.io import atomic_write_json  # noqa: E402
 from mintex.pairs import sample_pairs  # noqa: E402
 from mintex.presets import paper_problem, paper_results  # noqa: E402
+from mintex.report import WALL_CLEARANCE  # noqa: E402
 from mintex.residuals import LOSS_NAMES  # noqa: E402
 
 
@@ -95,6 +99,7 @@ def main(argv=None) -> int:
                      "delta": delta, "delta_best": delta_best, "miss": ev.terminal_miss,
                      "feasible": ev.feasible, "excursion": ev.workspace_excursion,
                      "ref_excursion": ref.get("excursion", float("nan")), "ref_feasible": ref["feasible"],
+                     "ref_clearance": ref.get("clearance"),
                      "residuals": ev.residuals, "ref_wall_s": ref["wall_s"]})
         print(f"{k:3d} {wall:8.1f} {cpu:7.1f} {out.iterations or 0:6d} {jp:9.5f} {jr:9.5f} "
               f"{delta:9.2e} {ev.terminal_miss:8.4f} {ev.workspace_excursion:8.4f} "
@@ -111,6 +116,9 @@ def summarize(rows, kind) -> dict:
     d = np.array([r["delta"] for r in rows], float)
     db = np.array([r["delta_best"] for r in rows], float)
     res = {k: float(np.nanmean([r["residuals"][k] for r in rows])) for k in LOSS_NAMES}
+    inner = [r for r in rows if r.get("ref_clearance") is not None and r["ref_clearance"] >= WALL_CLEARANCE]
+    res_in = {k: float(np.nanmean([r["residuals"][k] for r in inner])) if inner else float("nan")
+              for k in LOSS_NAMES}
     return {"train_s_median": float(np.median([r["train_s"] for r in rows])),
             "train_cpu_s_median": float(np.median([r["train_cpu_s"] for r in rows])),
             "delta_mean": float(np.nanmean(d)) if np.isfinite(d).any() else float("nan"),
@@ -126,6 +134,8 @@ def summarize(rows, kind) -> dict:
             "ref_feasible": int(sum(bool(r["ref_feasible"]) for r in rows)),
             "miss_median": float(np.nanmedian([r["miss"] for r in rows])),
             "residual_means": res,
+            "interior_pairs": len(inner), "clearance_unknown": sum(r.get("ref_clearance") is None for r in rows),
+            "residual_means_interior": res_in,
             "ref_wall_s_median": float(np.median([r["ref_wall_s"] for r in rows]))}
 
 
@@ -143,11 +153,18 @@ def print_summary(s, kind) -> None:
           f"max excursion {s['excursion_max']:.4f} m); "
           f"comparison solver feasible {s['ref_feasible']}/{s['pairs']}")
     print(f"terminal miss median {s['miss_median']:.4f} m")
-    print(f"{'term':>5} {'mean':>10} {'paper':>10} {'below':>6}")
+    print(f"unweighted residual means over all {s['pairs']} pairs and over the {s['interior_pairs']} interior "
+          f"pairs (the comparison path stays >= {WALL_CLEARANCE:g} m inside the box; on the others the optimum "
+          f"rides a wall, where L5, L6 cannot hold"
+          + (f"; clearance unknown for {s['clearance_unknown']} cached pairs" if s["clearance_unknown"] else "")
+          + ")")
+    print(f"{'term':>5} {'all':>10} {'interior':>10} {'paper':>10} {'below':>6} {'below':>8}")
     for k in LOSS_NAMES:
         p = table.get(k)
-        below = "-" if p is None else ("yes" if s["residual_means"][k] < p else "NO")
-        print(f"{k:>5} {s['residual_means'][k]:10.2e} {p if p is not None else float('nan'):10.2e} {below:>6}")
+        flags = ["-" if p is None or not np.isfinite(v) else ("yes" if v < p else "NO")
+                 for v in (s["residual_means"][k], s["residual_means_interior"][k])]
+        print(f"{k:>5} {s['residual_means'][k]:10.2e} {s['residual_means_interior'][k]:10.2e} "
+              f"{p if p is not None else float('nan'):10.2e} {flags[0]:>6} {flags[1]:>8}")
 
 
 if __name__ == "__main__":

@@ -152,6 +152,15 @@ def workspace_excursion(problem: Problem, points: np.ndarray) -> float:
     return float(np.max(np.hypot(dx, dy))) if points.size else 0.0
 
 
+def wall_clearance(workspace, points: np.ndarray) -> float:
+    """Least distance of the (k, 2) points from the edges of the workspace box (negative outside).
+    A best path with clearance ~0 rides a wall: there the unconstrained co-state equations
+    (residuals L5, L6) do not hold, even for the optimum (see :func:`mintex.report.interior_trials`)."""
+    (a, b), (c, d) = workspace
+    x = np.asarray(points, float)
+    return float(min((x[:, 0] - a).min(), (b - x[:, 0]).min(), (x[:, 1] - c).min(), (d - x[:, 1]).min()))
+
+
 def recover_costates(problem: Problem, traj: Trajectory, t: np.ndarray) -> np.ndarray:
     """Co-states at times t for a trajectory that has none (see module docstring)."""
     v, lam, f = problem.speed, problem.lam, problem.field

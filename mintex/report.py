@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from mintex.cli import ArgumentParser, UsageError, run_main
+from mintex.evaluate import wall_clearance
 from mintex.presets import paper_results
 from mintex.residuals import LOSS_NAMES
 from mintex.runstore import RunStore
@@ -109,15 +110,12 @@ def interior_trials(store: RunStore, rows: list[dict], clearance: float | None =
     ``clearance`` metres inside the workspace box.  On the others the optimum rides a wall, where the
     *unconstrained* co-state equations (L5, L6) do not hold for any correct solver."""
     clearance = WALL_CLEARANCE if clearance is None else clearance
-    (a, b), (c, d) = store.problem().workspace
+    workspace = store.problem().workspace
     out = []
     for t in sorted({r["trial"] for r in rows}):
         best = [r for r in rows if r["trial"] == t and r.get("feasible") and r.get("delta") == 0.0]
         traj = store.load_trajectory(t, best[0]["solver"]) if best else None
-        if traj is None:
-            continue
-        x = np.asarray(traj.x)
-        if min((x[:, 0] - a).min(), (b - x[:, 0]).min(), (x[:, 1] - c).min(), (d - x[:, 1]).min()) >= clearance:
+        if traj is not None and wall_clearance(workspace, traj.x) >= clearance:
             out.append(t)
     return out
 
@@ -332,7 +330,8 @@ def make_report(run, out=None, figures: bool = True) -> Path:
         ires = residual_table([r for r in rows if r["trial"] in inner], solvers, kind)
         tables.append((write_table(out, f"{stem}_interior", ires, to_latex(
             ires, f"As {label}, over the {len(inner)} trials whose best path stays at least "
-                  f"{WALL_CLEARANCE:g} m inside the workspace (on the others it rides a wall).", f"tab:{stem}-interior",
+                  f"{WALL_CLEARANCE:g} m inside the workspace (on the others it rides a wall).",
+            f"tab:{stem}-interior",
             scale_rows=set(LOSS_NAMES), scale=1e3, headers=heads)),
             f"The same over the {len(inner)} of {len({r['trial'] for r in rows})} trials whose best path stays "
             f"at least {WALL_CLEARANCE:g} m inside the box. On the other trials the optimum rides a wall of the "

@@ -34,6 +34,7 @@ def test_cache_reads_old_keys_and_writes_the_shared_key(tmp_path, monkeypatch):
     out = ref.reference_results("fake-line", BASE, STARTS, GOALS, 60.0, str(cache))
     assert out[0] == old  # cached: not solved again
     assert out[1]["status"] == "ok" and out[1]["feasible"] and out[1]["excursion"] == 0.0
+    assert out[1]["clearance"] == pytest.approx(6.0)  # the line from (1.25, -3.5) to (-7, 9): 6 m below the top
     assert out[1]["cost"] == pytest.approx(np.hypot(*(GOALS[1] - STARTS[1])) / 10.0, rel=1e-9)
     assert out[1]["cpu_s"] is not None and out[1]["wall_s"] > 0
     stored = json.loads(cache.read_text())

@@ -34,7 +34,8 @@ def test_values_of_the_wrong_kind_are_rejected_in_one_line(key, value, kind):
 
 
 def test_unknown_keys_name_the_key_and_the_known_ones():
-    with pytest.raises(ValueError, match=r"^option 'm': unknown for preset x \(known: n, rate, on, name, radii\)$"):
+    known = r"\(known: n, rate, on, name, radii\)"
+    with pytest.raises(ValueError, match=rf"^option 'm': unknown for preset x {known}$"):
         apply_options(Cfg(), {"m": 1}, context=" for preset x")
     with pytest.raises(ValueError, match=r"^option seeds = 'x': choose sweep or uniform$"):
         check_choice("seeds", "x", ("sweep", "uniform"))
