@@ -26,7 +26,13 @@ it on Gekko variables.
 Guesses (``seeds``): ``sweep`` (default) takes psi0, tf and the whole initial
 profile from the heading sweep of :mod:`baselines._heading_ode`; ``uniform``
 spreads ``guesses`` headings around the start-goal direction over a straight-line
-profile (closest to the paper's description, less reliable).
+profile (closest to the paper's description, less reliable).  When none of them converges,
+``fallback`` more are tried: first the sweep candidates whose path stays in the workspace box
+(Gekko bounds x to it), each after Gekko's sequential initialization (COLDSTART = 2), which
+keeps an exact extremal given as the profile where the plain start (derivative variables at
+0, ~tf v infeasible) lets IPOPT's first step throw it away; the first guesses stay without it
+(there the 61-point sequential simulation of a sensitive path can drift to another extremal).
+See docs/shooting.md for the measurements.
 
     python -m mintex.solve problem.json --solver shooting-gekko [--option guesses=4]
 """
@@ -42,6 +48,7 @@ import numpy as np
 
 from baselines._heading_ode import HeadingODE, heading_sweep, static_costates
 from mintex import threat
+from mintex.options import apply_options, check_choice
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
 from mintex.trajectory import SolverOutput, Trajectory
@@ -55,26 +62,19 @@ class GekkoOptions:
     nodes: int = 61  # time points on tau in [0, 1]
     collocation_nodes: int = 3  # Gekko NODES per interval (2 is first order: 1e-2 symmetry errors at 101 points)
     refine_nodes: int = 0  # > 0: re-solve the winner from its own path with this many NODES (4); see docstring
-    per_guess_time: float = 20.0  # seconds Gekko may spend on one guess (its MAX_TIME)
+    per_guess_time: float = 20.0  # seconds Gekko may spend on one guess (its MAX_TIME, initialization included)
+    initialize: bool = True  # fallback: sweep guesses get a sequential initialization (COLDSTART = 2) first
     max_iter: int = 500  # IPOPT iterations per guess
     headings: int = 72  # heading sweep used for the seeds
+    sweep_candidates: int = 16  # fallback: sweep candidates examined; those whose path stays in the box go first
     spread: float = 1.0  # uniform seeds: +-spread rad around the start-goal direction
     miss_tol: float = 1e-4  # converged only if Gekko's path ends this close to the goal [m]
     disp: bool = False  # print Gekko's own solver output
 
     @staticmethod
     def parse(options: dict) -> GekkoOptions:
-        names = {f.name for f in fields(GekkoOptions)}
-        out = GekkoOptions()
-        for key, value in options.items():
-            if key not in names:
-                raise ValueError(f"unknown option {key!r} (known: {', '.join(sorted(names))})")
-            default = getattr(out, key)
-            if isinstance(default, bool):
-                value = value if isinstance(value, bool) else str(value).lower() in ("1", "true", "yes")
-            setattr(out, key, type(default)(value))
-        if out.seeds not in ("sweep", "uniform"):
-            raise ValueError(f"option seeds = {out.seeds!r}: choose sweep or uniform")
+        out = apply_options(GekkoOptions(), options)
+        check_choice("seeds", out.seeds, ("sweep", "uniform"))
         return out
 
 
@@ -101,9 +101,11 @@ class ShootingGekko(Solver):
     def config(self) -> dict:
         return {"preset": self.preset, **{f.name: getattr(self.opt, f.name) for f in fields(self.opt)}}
 
-    def _guesses(self, problem: Problem, count: int, spread: float,
-                 seeds: str | None = None) -> list[tuple[float, float, np.ndarray | None]]:
-        """(psi0, tf, profile (n, 4) of x1, x2, psi, J or None) for up to ``count`` guesses."""
+    def _guesses(self, problem: Problem, count: int, spread: float, seeds: str | None = None,
+                 in_box_first: bool = False) -> list[tuple[float, float, np.ndarray | None]]:
+        """(psi0, tf, profile (n, 4) of x1, x2, psi, J or None) for up to ``count`` guesses.
+        ``in_box_first``: examine ``sweep_candidates`` sweep candidates and put those whose path
+        stays in the workspace box first (Gekko bounds x to the box)."""
         o, n = self.opt, self.opt.nodes
         tau = np.linspace(0.0, 1.0, n)
         base = float(np.arctan2(*(problem.xf - problem.x0)[::-1]))
@@ -111,37 +113,48 @@ class ShootingGekko(Solver):
             offs = np.linspace(-spread, spread, count) if count > 1 else np.zeros(1)
             return [(base + d, problem.distance / problem.speed, None) for d in offs]
         self.ode.problem = problem
-        cands = heading_sweep(self.ode, o.headings, max_candidates=count)
-        out = []
+        cands = heading_sweep(self.ode, o.headings,
+                              max_candidates=max(count, o.sweep_candidates) if in_box_first else count)
+        (a, b), (c, d) = problem.workspace
+        inside, outside = [], []
         for psi0, tc in zip(cands.psi0, cands.t):
             sol = self.ode.integrate(psi0, tc, 1e-8, t_eval=tau * tc)
             if sol.success and sol.y.shape[1] == n:
-                out.append((float(psi0), float(tc), sol.y.T.copy()))
+                y = sol.y
+                ok = not in_box_first or bool(y[0].min() >= a and y[0].max() <= b
+                                              and y[1].min() >= c and y[1].max() <= d)
+                (inside if ok else outside).append((float(psi0), float(tc), y.T.copy()))
+        out = (inside + outside)[:count]
         return out or [(base, problem.distance / problem.speed, None)]
 
     def _with_fallback(self, problem: Problem, first, still_needed):
-        """The first guesses, then (while ``still_needed()``) up to ``fallback`` more: the next sweep
-        candidates, then headings spread over twice ``spread`` around the start-goal direction on
-        a straight-line profile, skipping headings already tried."""
+        """The first guesses (psi0, tf, profile, initialize = False), then (while ``still_needed()``)
+        up to ``fallback`` more: the sweep candidates whose path stays in the box, cheapest first,
+        now with a sequential initialization (``initialize``; a guess tried without it counts
+        as new), then the other sweep candidates and headings spread over twice ``spread``
+        around the start-goal direction on a straight-line profile, skipping headings already
+        tried."""
         o = self.opt
-        yield from first
-        if not still_needed():
+        for g in first:
+            yield (*g, False)
+        if o.fallback <= 0 or not still_needed():
             return
-        tried = [g[0] for g in first]
-        more = self._guesses(problem, o.guesses + o.fallback, 2 * o.spread)
+        tried = [(g[0], False) for g in first]
+        more = self._guesses(problem, o.guesses + o.fallback, 2 * o.spread, in_box_first=True)
         more += self._guesses(problem, o.fallback, 2 * o.spread, seeds="uniform")
         fresh = []
         for g in more:
-            if min(abs((g[0] - p + np.pi) % (2 * np.pi) - np.pi) for p in tried) > 1e-3:
-                fresh.append(g)
-                tried.append(g[0])
+            init = o.initialize and g[2] is not None
+            if all(abs((g[0] - p + np.pi) % (2 * np.pi) - np.pi) > 1e-3 or i != init for p, i in tried):
+                fresh.append((*g, init))
+                tried.append((g[0], init))
         for g in fresh[:o.fallback]:
             if not still_needed():
                 return
             yield g
 
     def _solve_one(self, problem: Problem, psi0: float, tf0: float, prof, nodes: int | None = None,
-                   trust: float = 0.0):
+                   trust: float = 0.0, initialize: bool = False):
         """One Gekko solve: (status, message, trajectory, cost, profile (n, 4) or None).  ``trust`` > 0
         keeps tf within that fraction of tf0 (the refinement must stay on the same extremal)."""
         from gekko import GEKKO
@@ -187,6 +200,18 @@ class ShootingGekko(Solver):
             m.options.MAX_TIME = o.per_guess_time
             m.options.MAX_ITER = o.max_iter
             try:
+                if initialize:
+                    # Gekko starts the derivative variables at 0, so even an exact extremal as
+                    # the guess is ~tf v infeasible and IPOPT's first step leaves it; a sequential
+                    # initialization (COLDSTART = 2: psi0, tf held, the model integrated block by
+                    # block) makes the guess consistent first, then the simultaneous solve starts
+                    # from it (TIME_SHIFT = 0: no shift of the initialized values).
+                    t_init = time.perf_counter()
+                    m.options.COLDSTART = 2
+                    m.solve(disp=o.disp)
+                    m.options.COLDSTART = 0
+                    m.options.TIME_SHIFT = 0
+                    m.options.MAX_TIME = max(1.0, o.per_guess_time - (time.perf_counter() - t_init))
                 m.solve(disp=o.disp)
             except Exception as exc:  # noqa: BLE001 - Gekko reports non-convergence by raising
                 msg = " ".join(str(exc).split())[:300] or type(exc).__name__
@@ -222,15 +247,15 @@ class ShootingGekko(Solver):
         if (why := self.skip(problem)) is not None:
             return SolverOutput.failed(why)
         o = self.opt
-        guesses = self._guesses(problem, o.guesses, o.spread)
         best, log = None, []
-        if o.fallback > 0:  # only used if no first guess converges (a generator: computed lazily)
-            guesses = self._with_fallback(problem, guesses, lambda: best is None)
-        for i, (psi0, tf0, prof) in enumerate(guesses):
+        # the fallback guesses are only used if no first guess converges (a generator: computed lazily)
+        guesses = self._with_fallback(problem, self._guesses(problem, o.guesses, o.spread),
+                                      lambda: best is None and len(log) < o.guesses + o.fallback)
+        for i, (psi0, tf0, prof, init) in enumerate(guesses):
             t0 = time.perf_counter()
-            status, msg, traj, cost, profile = self._solve_one(problem, psi0, tf0, prof)
-            log.append({"psi0": psi0, "tf0": tf0, "status": status, "message": msg, "cost": cost,
-                        "wall_s": time.perf_counter() - t0})
+            status, msg, traj, cost, profile = self._solve_one(problem, psi0, tf0, prof, initialize=init)
+            log.append({"psi0": psi0, "tf0": tf0, "initialized": init, "status": status, "message": msg,
+                        "cost": cost, "wall_s": time.perf_counter() - t0})
             if status == "ok" and (best is None or cost < best[0]):
                 best = (cost, traj, i, profile)
         info = {"guesses": log, "n_converged": sum(g["status"] == "ok" for g in log)}

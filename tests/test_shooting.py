@@ -98,7 +98,7 @@ def test_shooting_gekko_forced_failure_carries_gekkos_message():
 
 
 def test_unknown_option_is_a_build_error():
-    with pytest.raises(ValueError, match="unknown option"):
+    with pytest.raises(ValueError, match="unknown"):
         solver("shooting-scipy", PEAK, no_such_option=1)
 
 
@@ -144,11 +144,37 @@ def test_cli_shooting_gekko_on_a_time_varying_problem_exits_1_with_the_skip_reas
     assert rec["status"] == "failed" and "static fields only" in rec["message"]
 
 
-def test_gekko_fallback_guesses_come_only_when_needed_and_are_new_headings():
+def test_gekko_fallback_guesses_come_only_when_needed_and_are_new():
     g = solver("shooting-gekko", PEAK, guesses=2, fallback=3)
     first = g._guesses(PEAK, 2, g.opt.spread)
-    assert [x[0] for x in g._with_fallback(PEAK, first, lambda: False)] == [x[0] for x in first]
-    every = [x[0] for x in g._with_fallback(PEAK, first, lambda: True)]
-    assert every[:len(first)] == [x[0] for x in first] and len(every) == len(first) + 3
-    gaps = [abs((a - b + np.pi) % (2 * np.pi) - np.pi) for i, a in enumerate(every) for b in every[:i]]
-    assert min(gaps) > 1e-3  # no heading is tried twice
+    plain = [(x[0], False) for x in first]
+    assert [(x[0], x[3]) for x in g._with_fallback(PEAK, first, lambda: False)] == plain
+    every = [(x[0], x[3]) for x in g._with_fallback(PEAK, first, lambda: True)]
+    assert every[:len(first)] == plain and len(every) == len(first) + 3
+    assert all(init for _h, init in every[len(first):])  # the fallback's sweep guesses are initialized
+    same = [abs((a - b + np.pi) % (2 * np.pi) - np.pi) < 1e-3 and i == j
+            for k, (a, i) in enumerate(every) for b, j in every[:k]]
+    assert not any(same)  # no guess is tried twice the same way
+
+
+def test_gekko_sequential_initialization_keeps_the_seeded_extremal():
+    """Pair 13 of sample_pairs(seed=0) on the paper field: seeded with an exact interior extremal
+    of the heading ODE (J = 12.078), Gekko's plain start (derivative variables at 0) wanders off to
+    a wall-pressed path 0.43 m short of the goal; with the COLDSTART = 2 initialization it converges
+    on the seeded extremal."""
+    from scipy.optimize import least_squares
+
+    prob = paper_problem("paper-static", (3.365976656430579, 13.862702146589076),
+                         (12.57042289825743, -1.118736099345309))
+    g = solver("shooting-gekko", prob)
+
+    def miss(z):
+        return g.ode.integrate(z[0], z[1], 1e-10).y[:2, -1] - prob.xf
+
+    z = least_squares(miss, [0.202, 2.82]).x
+    tau = np.linspace(0.0, 1.0, g.opt.nodes)
+    prof = g.ode.integrate(z[0], z[1], 1e-10, t_eval=tau * z[1]).y.T.copy()
+    plain = g._solve_one(prob, z[0], z[1], prof, initialize=False)
+    seeded = g._solve_one(prob, z[0], z[1], prof, initialize=True)
+    assert plain[0] == "failed" and "from the goal" in plain[1]
+    assert seeded[0] == "ok" and abs(seeded[3] - 12.078) < 1e-2
