@@ -88,19 +88,19 @@ class PaperConfig:
 class FastConfig:
     """Our preset: small float64 nets, exact BCs, jvp derivatives, path stage then PMP stage."""
 
-    width: int = 32  # hidden units of each network (3 small nets suffice for one path)
+    width: int = 64  # hidden units of each network (32: L3-L7 ~3x higher, 1 of 20 pairs infeasible)
     depth: int = 3  # hidden layers of each network
     activation: str = "tanh"  # smooth and cheap; adaptive sine brought nothing here
     n_points: int = 512  # collocation points, uniform in tau (same as the evaluator's grid)
     detours: tuple = (0.0, 0.25, -0.25, 0.6, -0.6, 1.0, -1.0)  # initial bulges, fraction of |xf - x0|
     s_detours: tuple = (0.2, -0.2)  # initial S-curves (crossing the line midway), fraction of |xf - x0|
     path_iters: int = 150  # L-BFGS iterations of the path stage (all detours together)
-    refine_iters: int = 200  # L-BFGS iterations refining the least-cost path alone
+    refine_iters: int = 600  # L-BFGS iterations refining the least-cost path alone (200: 2.6x the delta)
     uniform_weight: float = 10.0  # weight of the |x'| uniformity penalty in the path stage
     fit_iters: int = 60  # L-BFGS iterations pre-fitting heading / co-state nets to the path
     adam_epochs: int = 0  # Adam epochs before L-BFGS (measured: Adam first only disturbs the pre-fit)
     adam_lr: float = 1e-3  # Adam learning rate of the PMP stage
-    head_iters: int = 300  # L-BFGS iterations on the PMP loss with the path frozen
+    head_iters: int = 600  # L-BFGS iterations on the PMP loss with the path frozen
     pmp_iters: int = 0  # L-BFGS iterations on all parameters after that (0: measured to move the path
     #   off the least-cost extremal, by up to +5 % in cost, with w_l10 = 0.02)
     w_l10: float = 0.02  # weight on the cost L10 in the all-parameter PMP stage (pmp_iters > 0)
