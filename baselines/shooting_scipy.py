@@ -137,6 +137,16 @@ class ShootingOptions:
         return apply_options(ShootingOptions(), options)
 
 
+def _stacked_paths(sol, tfs, n_vars: int, n: int):
+    """[(x samples (n, 2), cost)] of each extremal of one stacked dense integration: ``n_vars``
+    state rows per extremal (x1, x2 first, the running cost last), extremal j sampled on [0, tfs[j]]."""
+    out = []
+    for j, tf in enumerate(tfs):
+        y = sol.sol(np.linspace(0.0, tf, n)).reshape(n_vars, len(tfs), n)[:, j]
+        out.append((y[:2].T, float(y[-1, -1])))
+    return out
+
+
 def _wrap(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
@@ -265,13 +275,7 @@ class _StaticShooting:
     def paths(self, problem, z, rtol, n=201):
         """[(x samples (n, 2), cost)] of the extremals z (one stacked integration)."""
         self.ode.problem = problem
-        sol = self.ode.integrate(z[:, 0], z[:, 1].max(), rtol, dense=True)
-        k = len(z)
-        out = []
-        for j, tf in enumerate(z[:, 1]):
-            y = sol.sol(np.linspace(0.0, tf, n)).reshape(4, k, n)[:, j]
-            out.append((y[:2].T, float(y[3, -1])))
-        return out
+        return _stacked_paths(self.ode.integrate(z[:, 0], z[:, 1].max(), rtol, dense=True), z[:, 1], 4, n)
 
     def trajectory(self, problem, z, rtol, n_out) -> tuple[Trajectory, float]:
         t = np.linspace(0.0, z[1], n_out)
@@ -379,13 +383,7 @@ class _CostateShooting:
 
     def paths(self, problem, z, rtol, n=201):
         """[(x samples (n, 2), cost)] of the extremals z (one stacked integration)."""
-        sol = self.integrate(problem, z[:, :2], z[:, 2].max(), rtol, dense=True)
-        k = len(z)
-        out = []
-        for j, tf in enumerate(z[:, 2]):
-            y = sol.sol(np.linspace(0.0, tf, n)).reshape(5, k, n)[:, j]
-            out.append((y[:2].T, float(y[4, -1])))
-        return out
+        return _stacked_paths(self.integrate(problem, z[:, :2], z[:, 2].max(), rtol, dense=True), z[:, 2], 5, n)
 
     def trajectory(self, problem, z, rtol, n_out) -> tuple[Trajectory, float]:
         t = np.linspace(0.0, z[2], n_out)
