@@ -78,6 +78,11 @@ class GekkoOptions:
         return out
 
 
+def _gekko_message(exc: Exception) -> str:
+    """Gekko's error, on one line (at most 300 characters)."""
+    return " ".join(str(exc).split())[:300] or type(exc).__name__
+
+
 @register
 class ShootingGekko(Solver):
     name = "shooting-gekko"
@@ -199,23 +204,27 @@ class ShootingGekko(Solver):
             m.options.NODES = nodes or o.collocation_nodes
             m.options.MAX_TIME = o.per_guess_time
             m.options.MAX_ITER = o.max_iter
-            try:
-                if initialize:
-                    # Gekko starts the derivative variables at 0, so even an exact extremal as
-                    # the guess is ~tf v infeasible and IPOPT's first step leaves it; a sequential
-                    # initialization (COLDSTART = 2: psi0, tf held, the model integrated block by
-                    # block) makes the guess consistent first, then the simultaneous solve starts
-                    # from it (TIME_SHIFT = 0: no shift of the initialized values).
-                    t_init = time.perf_counter()
-                    m.options.COLDSTART = 2
+            note = ""
+            if initialize:
+                # Gekko starts the derivative variables at 0, so even an exact extremal as the
+                # guess is ~tf v infeasible and IPOPT's first step leaves it; a sequential
+                # initialization (COLDSTART = 2: psi0, tf held, the model integrated block by
+                # block) makes the guess consistent first, then the simultaneous solve starts
+                # from it (TIME_SHIFT = 0: no shift of the initialized values).  If it fails,
+                # the solve starts from the profile as given.
+                t_init = time.perf_counter()
+                m.options.COLDSTART = 2
+                try:
                     m.solve(disp=o.disp)
-                    m.options.COLDSTART = 0
-                    m.options.TIME_SHIFT = 0
-                    m.options.MAX_TIME = max(1.0, o.per_guess_time - (time.perf_counter() - t_init))
+                except Exception as exc:  # noqa: BLE001 - Gekko reports non-convergence by raising
+                    note = f" (initialization failed: {_gekko_message(exc)[:120]})"
+                m.options.COLDSTART = 0
+                m.options.TIME_SHIFT = 0
+                m.options.MAX_TIME = max(1.0, o.per_guess_time - (time.perf_counter() - t_init))
+            try:
                 m.solve(disp=o.disp)
             except Exception as exc:  # noqa: BLE001 - Gekko reports non-convergence by raising
-                msg = " ".join(str(exc).split())[:300] or type(exc).__name__
-                return "failed", f"Gekko: {msg}", None, np.inf, None
+                return "failed", f"Gekko: {_gekko_message(exc)}{note}", None, np.inf, None
             if m.options.APPSTATUS != 1:
                 return "failed", f"Gekko: APPSTATUS = {m.options.APPSTATUS}", None, np.inf, None
             t = tau * tf.value[0]

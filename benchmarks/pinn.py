@@ -116,7 +116,8 @@ def summarize(rows, kind) -> dict:
     d = np.array([r["delta"] for r in rows], float)
     db = np.array([r["delta_best"] for r in rows], float)
     res = {k: float(np.nanmean([r["residuals"][k] for r in rows])) for k in LOSS_NAMES}
-    inner = [r for r in rows if r.get("ref_clearance") is not None and r["ref_clearance"] >= WALL_CLEARANCE]
+    known = [r for r in rows if r.get("ref_clearance") is not None and np.isfinite(r["ref_clearance"])]
+    inner = [r for r in known if r["ref_clearance"] >= WALL_CLEARANCE]
     res_in = {k: float(np.nanmean([r["residuals"][k] for r in inner])) if inner else float("nan")
               for k in LOSS_NAMES}
     return {"train_s_median": float(np.median([r["train_s"] for r in rows])),
@@ -134,7 +135,7 @@ def summarize(rows, kind) -> dict:
             "ref_feasible": int(sum(bool(r["ref_feasible"]) for r in rows)),
             "miss_median": float(np.nanmedian([r["miss"] for r in rows])),
             "residual_means": res,
-            "interior_pairs": len(inner), "clearance_unknown": sum(r.get("ref_clearance") is None for r in rows),
+            "interior_pairs": len(inner), "clearance_unknown": len(rows) - len(known),
             "residual_means_interior": res_in,
             "ref_wall_s_median": float(np.median([r["ref_wall_s"] for r in rows]))}
 

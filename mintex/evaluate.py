@@ -155,9 +155,12 @@ def workspace_excursion(problem: Problem, points: np.ndarray) -> float:
 def wall_clearance(workspace, points: np.ndarray) -> float:
     """Least distance of the (k, 2) points from the edges of the workspace box (negative outside).
     A best path with clearance ~0 rides a wall: there the unconstrained co-state equations
-    (residuals L5, L6) do not hold, even for the optimum (see :func:`mintex.report.interior_trials`)."""
+    (residuals L5, L6) do not hold, even for the optimum (see :func:`mintex.report.interior_trials`).
+    NaN for no points."""
     (a, b), (c, d) = workspace
-    x = np.asarray(points, float)
+    x = np.asarray(points, float).reshape(-1, 2)
+    if not x.size:
+        return float("nan")
     return float(min((x[:, 0] - a).min(), (b - x[:, 0]).min(), (x[:, 1] - c).min(), (d - x[:, 1]).min()))
 
 

@@ -11,12 +11,14 @@ Values come from Python callers or from ``--option KEY=VALUE`` (parsed as JSON w
 parses, else a string; :func:`mintex.cli.parse_options`).  Accepted forms, by the type of
 the field's default: bool — true/false, or the strings true/false/yes/no/1/0; int — an
 integer, an integral float or a numeric string; float — a number or a numeric string;
-tuple — a list or a single number (floats); str — a string.
+tuple — a list or a single number (floats); str — a string (or a number, kept as its text).
 """
 
 from __future__ import annotations
 
 import dataclasses
+
+import numpy as np
 
 _TRUE, _FALSE = ("true", "yes", "1"), ("false", "no", "0")
 
@@ -24,16 +26,23 @@ _TRUE, _FALSE = ("true", "yes", "1"), ("false", "no", "0")
 def coerce(value, default):
     """``value`` converted to the type of ``default``; TypeError / ValueError if it is not of that kind."""
     if isinstance(default, bool):
-        if isinstance(value, bool):
-            return value
-        if isinstance(value, int) and value in (0, 1):
+        if isinstance(value, (bool, np.bool_)):
+            return bool(value)
+        if isinstance(value, (int, np.integer)) and value in (0, 1):
             return bool(value)
         if isinstance(value, str) and value.lower() in _TRUE + _FALSE:
             return value.lower() in _TRUE
         raise TypeError
-    if isinstance(value, bool):  # True is an int to Python, never a number here
+    if isinstance(value, (bool, np.bool_)):  # True is an int to Python, never a number here
         raise TypeError
     if isinstance(default, int):
+        if isinstance(value, (int, np.integer)):
+            return int(value)  # exact, however large
+        if isinstance(value, str):
+            try:
+                return int(value)
+            except ValueError:
+                pass
         number = float(value)
         if number != int(number):
             raise ValueError
@@ -43,9 +52,11 @@ def coerce(value, default):
     if isinstance(default, tuple):
         return tuple(float(v) for v in (value if isinstance(value, (list, tuple)) else [value]))
     if isinstance(default, str):
-        if not isinstance(value, str):
-            raise TypeError
-        return value
+        if isinstance(value, str):
+            return value
+        if isinstance(value, (int, float, np.number)):  # --option curve=2024 parses as a JSON number
+            return str(value)
+        raise TypeError
     return type(default)(value)
 
 

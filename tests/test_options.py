@@ -22,11 +22,13 @@ def test_accepted_forms():
     assert apply_options(Cfg(), {"n": 4.0, "on": 0, "radii": 2}).__dict__ == \
         {"n": 4, "rate": 0.5, "on": False, "name": "a", "radii": (2.0,)}
     assert apply_options(Cfg(), {"skipme": 1}, skip=("skipme",)) == Cfg()
+    assert apply_options(Cfg(), {"name": 2024}).name == "2024"  # --option curve=2024 arrives as a number
+    assert apply_options(Cfg(), {"n": 2**60 + 1}).n == 2**60 + 1  # integers stay exact
 
 
 @pytest.mark.parametrize("key,value,kind", [("n", 2.5, "int"), ("n", "many", "int"), ("n", True, "int"),
                                             ("rate", "fast", "float"), ("on", "maybe", "bool"),
-                                            ("on", 2, "bool"), ("name", 3, "str"), ("radii", ["x"], "tuple")])
+                                            ("on", 2, "bool"), ("name", None, "str"), ("radii", ["x"], "tuple")])
 def test_values_of_the_wrong_kind_are_rejected_in_one_line(key, value, kind):
     with pytest.raises(ValueError) as err:
         apply_options(Cfg(), {key: value})
