@@ -48,6 +48,7 @@ import numpy as np
 
 from baselines._heading_ode import HeadingODE, heading_sweep, static_costates
 from mintex import threat
+from mintex.evaluate import wall_clearance
 from mintex.options import apply_options, check_choice
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
@@ -120,15 +121,12 @@ class ShootingGekko(Solver):
         self.ode.problem = problem
         cands = heading_sweep(self.ode, o.headings,
                               max_candidates=max(count, o.sweep_candidates) if in_box_first else count)
-        (a, b), (c, d) = problem.workspace
         inside, outside = [], []
         for psi0, tc in zip(cands.psi0, cands.t):
             sol = self.ode.integrate(psi0, tc, 1e-8, t_eval=tau * tc)
             if sol.success and sol.y.shape[1] == n:
-                y = sol.y
-                ok = not in_box_first or bool(y[0].min() >= a and y[0].max() <= b
-                                              and y[1].min() >= c and y[1].max() <= d)
-                (inside if ok else outside).append((float(psi0), float(tc), y.T.copy()))
+                ok = not in_box_first or wall_clearance(problem.workspace, sol.y[:2].T) >= 0.0
+                (inside if ok else outside).append((float(psi0), float(tc), sol.y.T.copy()))
         out = (inside + outside)[:count]
         return out or [(base, problem.distance / problem.speed, None)]
 
@@ -259,7 +257,7 @@ class ShootingGekko(Solver):
         best, log = None, []
         # the fallback guesses are only used if no first guess converges (a generator: computed lazily)
         guesses = self._with_fallback(problem, self._guesses(problem, o.guesses, o.spread),
-                                      lambda: best is None and len(log) < o.guesses + o.fallback)
+                                      lambda: best is None)
         for i, (psi0, tf0, prof, init) in enumerate(guesses):
             t0 = time.perf_counter()
             status, msg, traj, cost, profile = self._solve_one(problem, psi0, tf0, prof, initialize=init)

@@ -88,6 +88,7 @@ from baselines._heading_ode import (
 from baselines._heading_ode import batched_newton as _newton
 from baselines._wall_arcs import WallArcs
 from mintex import threat
+from mintex.evaluate import wall_clearance
 from mintex.options import apply_options
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
@@ -409,10 +410,7 @@ class ShootingScipy(Solver):
         return {"preset": self.preset, **{f.name: getattr(self.opt, f.name) for f in fields(self.opt)}}
 
     def _inside(self, problem, x) -> bool:
-        (a, b), (c, d) = problem.workspace
-        eps = 1e-6
-        return bool(np.all((x[:, 0] >= a - eps) & (x[:, 0] <= b + eps)
-                           & (x[:, 1] >= c - eps) & (x[:, 1] <= d + eps)))
+        return wall_clearance(problem.workspace, x) >= -1e-6  # in the box, up to 1e-6 m
 
     def solve(self, problem: Problem) -> SolverOutput:
         o, m = self.opt, self.method

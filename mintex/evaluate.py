@@ -161,7 +161,7 @@ def wall_clearance(workspace, points: np.ndarray) -> float:
     x = np.asarray(points, float).reshape(-1, 2)
     if not x.size:
         return float("nan")
-    return float(min((x[:, 0] - a).min(), (b - x[:, 0]).min(), (x[:, 1] - c).min(), (d - x[:, 1]).min()))
+    return float(np.min([x[:, 0] - a, b - x[:, 0], x[:, 1] - c, d - x[:, 1]]))  # NaN if any point is NaN
 
 
 def recover_costates(problem: Problem, traj: Trajectory, t: np.ndarray) -> np.ndarray:
