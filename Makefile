@@ -62,7 +62,8 @@ bench-classical: $(STAMP)
 	$(PY) benchmarks/classical.py --trials $(TRIALS)
 
 bench-pinn: $(STAMP)
-	$(PY) benchmarks/pinn.py --trials 20
+	$(PY) benchmarks/pinn.py --trials 20 --field paper-static
+	$(PY) benchmarks/pinn.py --trials 20 --field paper-time-varying
 
 bench-conditioned: $(STAMP)
 	$(PY) benchmarks/conditioned.py --trials $(TRIALS)

@@ -8,11 +8,15 @@ w_i(t)    = a0_i                                  (static)
 Each function takes the two coordinates separately (``x1``, ``x2``: numpy arrays,
 torch tensors or CasADi SX/MX expressions, broadcastable with each other and with
 ``t``) and dispatches ``exp``/``sin``/``cos`` to the matching backend, so the three
-backends evaluate literally the same expression and cannot drift apart.
+backends evaluate literally the same expression (:func:`_peak`) and cannot drift
+apart.  Torch inputs evaluate every peak at once on a trailing peak axis; numpy,
+CasADi and Gekko inputs loop over the peaks.  :func:`derivatives` gives c, its
+gradient and dc/dt in one pass.
 """
 
 from __future__ import annotations
 
+import functools
 import importlib
 
 import numpy as np
@@ -43,24 +47,72 @@ def _gekko_math():
                            cos=lambda x: GEKKO.cos(None, x))
 
 
+def _peak(field: Field, xp, a0, cx, cy, l11, l12, l22, x1, x2, t):
+    """One peak's (scale * w(t), scale * dw/dt, g, d1, d2): the formula, written once.
+
+    The peak parameters are numbers (one peak) or tensors over a trailing peak axis
+    (all peaks at once, with x1, x2, t given that axis)."""
+    d1 = x1 - cx
+    d2 = x2 - cy
+    g = xp.exp(-0.5 * (l11 * d1 * d1 + 2.0 * l12 * d1 * d2 + l22 * d2 * d2))
+    if field.time_varying:
+        w = field.scale * 0.5 * a0 * (1.5 + xp.cos(a0 * t))
+        dw = -field.scale * 0.5 * a0 * a0 * xp.sin(a0 * t)
+    else:
+        w, dw = field.scale * a0, 0.0
+    return w, dw, g, d1, d2
+
+
 def _terms(field: Field, x1, x2, t):
     """Yield (scale * w_i(t), scale * dw_i/dt, g_i, d1, d2, Lambda_i) per peak."""
     xp = _backend(x1, x2, t)
     for r in field.rbf:
-        d1 = x1 - r.center[0]
-        d2 = x2 - r.center[1]
         (l11, l12), (_, l22) = r.Lambda
-        g = xp.exp(-0.5 * (l11 * d1 * d1 + 2.0 * l12 * d1 * d2 + l22 * d2 * d2))
-        if field.time_varying:
-            w = field.scale * 0.5 * r.a0 * (1.5 + xp.cos(r.a0 * t))
-            dw = -field.scale * 0.5 * r.a0 * r.a0 * xp.sin(r.a0 * t)
-        else:
-            w, dw = field.scale * r.a0, 0.0
-        yield w, dw, g, d1, d2, (l11, l12, l22)
+        yield (*_peak(field, xp, r.a0, r.center[0], r.center[1], l11, l12, l22, x1, x2, t), (l11, l12, l22))
+
+
+@functools.lru_cache(maxsize=64)
+def _peak_tensors(field: Field, dtype, device):
+    """(a0, cx, cy, l11, l12, l22), each a (K,) tensor."""
+    import torch
+
+    rows = [(r.a0, r.center[0], r.center[1], r.Lambda[0][0], r.Lambda[0][1], r.Lambda[1][1]) for r in field.rbf]
+    return tuple(torch.tensor(col, dtype=dtype, device=device) for col in zip(*rows))
+
+
+def _stacked(field: Field, x1, x2, t):
+    """Torch inputs: every peak at once on a trailing peak axis (a few large operations instead of
+    a dozen small ones per peak, which dominated the PINN's training time).  Returns
+    (w, dw, g, d1, d2, (l11, l12, l22)) with the peak axis last."""
+    import torch
+
+    x1, x2 = torch.as_tensor(x1), torch.as_tensor(x2)
+    like = x1 if x1.is_floating_point() else x2
+    a0, cx, cy, l11, l12, l22 = _peak_tensors(field, like.dtype, like.device)
+    if torch.is_tensor(t):
+        t = t[..., None]
+    return (*_peak(field, torch, a0, cx, cy, l11, l12, l22, x1[..., None], x2[..., None], t), (l11, l12, l22))
+
+
+def _torch_input(field: Field, *values) -> bool:
+    return bool(field.rbf) and getattr(_backend(*values), "__name__", "") == "torch"
+
+
+def _sum_value(field: Field, w, g):
+    return (w * g).sum(-1) + field.base
+
+
+def _sum_gradient(w, g, d1, d2, lam):
+    l11, l12, l22 = lam
+    wg = w * g
+    return -(wg * (l11 * d1 + l12 * d2)).sum(-1), -(wg * (l12 * d1 + l22 * d2)).sum(-1)
 
 
 def value(field: Field, x1, x2, t=0.0):
     """c(x, t)."""
+    if _torch_input(field, x1, x2, t):
+        w, _, g, *_ = _stacked(field, x1, x2, t)
+        return _sum_value(field, w, g)
     total = 0.0 * x1 + field.base
     for w, _, g, *_ in _terms(field, x1, x2, t):
         total = total + w * g
@@ -69,6 +121,9 @@ def value(field: Field, x1, x2, t=0.0):
 
 def gradient(field: Field, x1, x2, t=0.0):
     """(dc/dx1, dc/dx2) at (x, t)."""
+    if _torch_input(field, x1, x2, t):
+        w, _, g, d1, d2, lam = _stacked(field, x1, x2, t)
+        return _sum_gradient(w, g, d1, d2, lam)
     g1 = 0.0 * x1
     g2 = 0.0 * x2
     for w, _, g, d1, d2, (l11, l12, l22) in _terms(field, x1, x2, t):
@@ -82,9 +137,22 @@ def time_derivative(field: Field, x1, x2, t=0.0):
     total = 0.0 * x1 + 0.0 * x2
     if not field.time_varying:
         return total
+    if _torch_input(field, x1, x2, t):
+        _, dw, g, *_ = _stacked(field, x1, x2, t)
+        return total + (dw * g).sum(-1)
     for _, dw, g, *_ in _terms(field, x1, x2, t):
         total = total + dw * g
     return total
+
+
+def derivatives(field: Field, x1, x2, t=0.0):
+    """(c, dc/dx1, dc/dx2, dc/dt) in one pass over the peaks (the PINN losses need all four)."""
+    if not _torch_input(field, x1, x2, t):
+        return (value(field, x1, x2, t), *gradient(field, x1, x2, t), time_derivative(field, x1, x2, t))
+    w, dw, g, d1, d2, lam = _stacked(field, x1, x2, t)
+    c = _sum_value(field, w, g)
+    ct = (dw * g).sum(-1) if field.time_varying else 0.0 * c
+    return (c, *_sum_gradient(w, g, d1, d2, lam), ct)
 
 
 def grid(field: Field, workspace, n: int = 200, t: float = 0.0):

@@ -157,6 +157,36 @@ def test_gekko_fallback_guesses_come_only_when_needed_and_are_new():
     assert not any(same)  # no guess is tried twice the same way
 
 
+def test_gekko_failed_initialization_falls_back_to_the_plain_solve(monkeypatch):
+    """When the COLDSTART = 2 initialization raises, the guess is still solved from the profile
+    as given; when that fails too, the message says the initialization failed."""
+    from gekko import GEKKO
+
+    real = GEKKO.solve
+    calls = []
+
+    def solve(self, *args, fail_plain=False, **kwargs):
+        calls.append(self.options.COLDSTART)
+        if self.options.COLDSTART == 2 or fail_plain:
+            raise Exception("@error: Solution Not Found (simulated)")
+        return real(self, *args, **kwargs)
+
+    g = solver("shooting-gekko", UNIFORM, **GEKKO_FAST)
+    tf = UNIFORM.distance / UNIFORM.speed
+    tau = np.linspace(0.0, 1.0, g.opt.nodes)
+    line = UNIFORM.x0 + tau[:, None] * (UNIFORM.xf - UNIFORM.x0)
+    psi0 = float(np.arctan2(*(UNIFORM.xf - UNIFORM.x0)[::-1]))
+    prof = np.column_stack([line, np.full(tau.size, psi0), tau * tf * (UNIFORM.lam + UNIFORM.field.base)])
+    monkeypatch.setattr(GEKKO, "solve", solve)
+    status, msg, traj, cost, _ = g._solve_one(UNIFORM, psi0, tf, prof, initialize=True)
+    assert calls == [2, 0]
+    exact = (UNIFORM.lam + UNIFORM.field.base) * UNIFORM.distance / UNIFORM.speed
+    assert status == "ok" and abs(cost - exact) <= 1e-5 * exact
+    monkeypatch.setattr(GEKKO, "solve", lambda self, *a, **k: solve(self, *a, fail_plain=True, **k))
+    status, msg, traj, cost, _ = g._solve_one(UNIFORM, psi0, tf, prof, initialize=True)
+    assert status == "failed" and "initialization failed" in msg and traj is None
+
+
 def test_gekko_sequential_initialization_keeps_the_seeded_extremal():
     """Pair 13 of sample_pairs(seed=0) on the paper field: seeded with an exact interior extremal
     of the heading ODE (J = 12.078), Gekko's plain start (derivative variables at 0) wanders off to

@@ -33,6 +33,27 @@ def test_backends_agree(name):
 
 
 @pytest.mark.parametrize("name", FIELDS)
+def test_stacked_torch_evaluation_matches_the_per_peak_loop(name):
+    """Torch evaluates all peaks on a trailing axis: batched inputs, scalar and 0-d times, and
+    derivatives() in one pass give the numpy loop's numbers; autograd of c gives the gradient."""
+    f = field_preset(name)
+    Xb, Tb = X.reshape(4, 16, 2), T.reshape(4, 16)
+    for t_np, t_torch in [(Tb, torch.tensor(Tb)), (0.7, 0.7), (0.7, torch.tensor(0.7, dtype=torch.float64))]:
+        ref = [threat.value(f, Xb[..., 0], Xb[..., 1], t_np), *threat.gradient(f, Xb[..., 0], Xb[..., 1], t_np),
+               threat.time_derivative(f, Xb[..., 0], Xb[..., 1], t_np)]
+        tx = torch.tensor(Xb, requires_grad=True)
+        both = threat.derivatives(f, tx[..., 0], tx[..., 1], t_torch)
+        for a, b in zip(ref, both):
+            assert tuple(b.shape) == (4, 16)
+            np.testing.assert_allclose(b.detach().numpy(), np.broadcast_to(a, (4, 16)), rtol=1e-13, atol=1e-13)
+        (grad,) = torch.autograd.grad(both[0].sum(), tx)
+        np.testing.assert_allclose(grad.numpy(), np.stack(ref[1:3], -1), rtol=1e-12, atol=1e-12)
+        npd = threat.derivatives(f, Xb[..., 0], Xb[..., 1], t_np)
+        for a, b in zip(ref, npd):
+            np.testing.assert_array_equal(np.broadcast_to(b, (4, 16)), np.broadcast_to(a, (4, 16)))
+
+
+@pytest.mark.parametrize("name", FIELDS)
 def test_gradients_match_finite_differences(name):
     f = field_preset(name)
     h = 1e-6

@@ -198,9 +198,7 @@ def _evaluate_model(model, problem: Problem, x0, xf, tau, *, second: bool):
     speed = torch.linalg.norm(dx, dim=-1)  # (B, N)
     u = dx / speed[..., None]
     t = tau * tf
-    c = threat.value(f, x1, x2, t)
-    c1, c2 = threat.gradient(f, x1, x2, t)
-    ct = threat.time_derivative(f, x1, x2, t)
+    c, c1, c2, ct = threat.derivatives(f, x1, x2, t)
     p = -(lam + c)[..., None] / v * u + pn  # (B, N, 2)
     H = lam + c + v * (p * u).sum(-1)
     out = {"tf": tf, "x1": x1, "x2": x2, "dx1": dx[..., 0], "dx2": dx[..., 1],

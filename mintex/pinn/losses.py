@@ -46,9 +46,7 @@ def pmp_terms(problem: Problem, tau, tf, x1, x2, psi, p1, p2, dx1, dx2, dp1, dp2
     dH/dtau = c1 dx1 + c2 dx2 + tf ct + v (dp . u + p . u' dpsi), u = (cos psi, sin psi)."""
     f, v = problem.field, problem.speed
     t = tau * tf  # (..., N) physical time at the samples
-    c = threat.value(f, x1, x2, t)
-    c1, c2 = threat.gradient(f, x1, x2, t)
-    ct = threat.time_derivative(f, x1, x2, t)
+    c, c1, c2, ct = threat.derivatives(f, x1, x2, t)
     if dH is None:
         cos, sin = torch.cos(psi), torch.sin(psi)
         dH = c1 * dx1 + c2 * dx2 + tf * ct + v * (

@@ -95,12 +95,14 @@ class FastConfig:
     detours: tuple = (0.0, 0.25, -0.25, 0.6, -0.6, 1.0, -1.0)  # initial bulges, fraction of |xf - x0|
     s_detours: tuple = (0.2, -0.2)  # initial S-curves (crossing the line midway), fraction of |xf - x0|
     path_iters: int = 150  # L-BFGS iterations of the path stage (all detours together)
-    refine_iters: int = 600  # L-BFGS iterations refining the least-cost path alone (200: 2.6x the delta)
+    path_points: int = 256  # collocation points of the path stage (0 = n_points); refinement uses n_points
+    refine_iters: int = 1200  # L-BFGS iterations refining the least-cost path alone (600 with head_iters 600:
+    #   time-varying interior L5, L6 6x higher, above Table III; 200: 2.6x the static delta)
     uniform_weight: float = 10.0  # weight of the |x'| uniformity penalty in the path stage
     fit_iters: int = 60  # L-BFGS iterations pre-fitting heading / co-state nets to the path
     adam_epochs: int = 0  # Adam epochs before L-BFGS (measured: Adam first only disturbs the pre-fit)
     adam_lr: float = 1e-3  # Adam learning rate of the PMP stage
-    head_iters: int = 600  # L-BFGS iterations on the PMP loss with the path frozen
+    head_iters: int = 1000  # L-BFGS iterations on the PMP loss with the path frozen (still falling at 600)
     pmp_iters: int = 0  # L-BFGS iterations on all parameters after that (0: measured to move the path
     #   off the least-cost extremal, by up to +5 % in cost, with w_l10 = 0.02)
     w_l10: float = 0.02  # weight on the cost L10 in the all-parameter PMP stage (pmp_iters > 0)
@@ -328,15 +330,23 @@ class FastModel(nn.Module):
     def x0_t(self, tau):
         return torch.tensor(self.x0, dtype=tau.dtype, device=tau.device)
 
-    def outputs_rates(self, tau):
-        """(y, dy/dtau), each (N, 5): x1, x2, psi, p1, p2."""
+    def heading_costate_rate(self, tau):
+        """(h, dh/dtau), each (N, 3): psi, p1, p2."""
         if self.mode == "jvp":
-            return _ones_jvp(lambda t: torch.cat([self.position(t), self.heading_costate(t)], -1), tau)
-        x, dx = self.position_rate(tau)
+            return _ones_jvp(self.heading_costate, tau)
         h, dh = mlp_tangent(self.hnet, 2 * tau - 1, torch.full_like(tau, 2.0))
         scale = torch.tensor([1.0, self.p_unit, self.p_unit], dtype=tau.dtype, device=tau.device)
         h = h * scale + torch.tensor([self.psi_line, 0.0, 0.0], dtype=tau.dtype, device=tau.device)
-        return torch.cat([x, h], -1), torch.cat([dx, dh * scale], -1)
+        return h, dh * scale
+
+    def outputs_rates(self, tau, path=None):
+        """(y, dy/dtau), each (N, 5): x1, x2, psi, p1, p2.  ``path``: a precomputed (x, dx/dtau)
+        (the path frozen), so that only the heading / co-state network is evaluated."""
+        if self.mode == "jvp" and path is None:
+            return _ones_jvp(lambda t: torch.cat([self.position(t), self.heading_costate(t)], -1), tau)
+        x, dx = self.position_rate(tau) if path is None else path
+        h, dh = self.heading_costate_rate(tau)
+        return torch.cat([x, h], -1), torch.cat([dx, dh], -1)
 
     def tf(self):
         return self.tf0 * torch.exp(self.q)
@@ -431,11 +441,15 @@ def _shapes(cfg) -> list[tuple[float, float]]:
     return [(float(a), 0.0) for a in cfg.detours] + [(0.0, float(b)) for b in cfg.s_detours]
 
 
-def _path_stage(problem, cfg, models, tau, history, t0):
-    """All initial detours at once: bulge preset, then L-BFGS on exposure + uniformity.
+def _path_stage(problem, cfg, models, tau_all, history, t0):
+    """All initial detours at once: bulge preset, then L-BFGS on exposure + uniformity on
+    ``cfg.path_points`` collocation points (the stage only has to tell the detours apart;
+    the kept one is refined on all of them).
 
-    Returns (J per detour (K,), excursion outside the box per detour (K,), stack, iterations);
-    the best copy is loaded by the caller."""
+    Returns (J per detour (K,), excursion outside the box per detour (K,), both on ``tau_all``,
+    stack, iterations); the best copy is loaded by the caller."""
+    n_fit = min(cfg.path_points or tau_all.shape[0], tau_all.shape[0])
+    tau = torch.linspace(0, 1, n_fit, dtype=tau_all.dtype, device=tau_all.device)[:, None]
     m0 = models[0]
     nx, ny = -m0.d[1] / m0.scale, m0.d[0] / m0.scale
     shapes = _shapes(cfg)
@@ -463,9 +477,9 @@ def _path_stage(problem, cfg, models, tau, history, t0):
     d = torch.tensor(m0.d, dtype=tau.dtype, device=tau.device)
     x0 = torch.tensor(m0.x0, dtype=tau.dtype, device=tau.device)
     j_line = m0.scale * (problem.lam + problem.field.base) / problem.speed
-    bulge = tau * (1 - tau) * m0.scale  # (N, 1)
 
-    def paths():
+    def paths(tau=tau):
+        bulge = tau * (1 - tau) * m0.scale  # (N, 1)
         n, dn = stack(2 * tau - 1, torch.full_like(tau, 2.0))  # (K, N, 2), ds/dtau = 2
         x = x0 + tau * d + bulge * n
         dx = d + (1 - 2 * tau) * m0.scale * n + bulge * dn
@@ -488,7 +502,7 @@ def _path_stage(problem, cfg, models, tau, history, t0):
 
     it = _lbfgs(params, closure, cfg.path_iters)
     with torch.no_grad():
-        J, _, x = paths()
+        J, _, x = paths(tau_all)
         exc = workspace_excursion(problem, x[..., 0], x[..., 1])
     return J, exc, stack, it
 
@@ -514,8 +528,8 @@ def _refine_path(problem, cfg, model, tau, history, t0):
     return _lbfgs(params, closure, cfg.refine_iters)
 
 
-def _fast_terms(problem, model, tau):
-    y, dy = model.outputs_rates(tau)  # (N, 5) values and tau-derivatives in one pass
+def _fast_terms(problem, model, tau, path=None):
+    y, dy = model.outputs_rates(tau, path)  # (N, 5) values and tau-derivatives in one pass
     tf = model.tf()
     return pmp_terms(problem, tau[:, 0], tf, y[:, 0], y[:, 1], y[:, 2], y[:, 3], y[:, 4],
                      dy[:, 0], dy[:, 1], dy[:, 3], dy[:, 4], dpsi=dy[:, 2])
@@ -594,11 +608,11 @@ def train_fast(problem: Problem, cfg: FastConfig) -> TrainResult:
             history.append({"step": len(history) + 1, "stage": "adam", "total": float(loss.detach()),
                             "time_s": time.perf_counter() - t0, **_floats(terms)})
 
-    def pmp_closure(ps, stage, weights, box=False):
+    def pmp_closure(ps, stage, weights, box=False, path=None):
         def closure():
             for p in ps:
                 p.grad = None
-            terms = _fast_terms(problem, model, tau)
+            terms = _fast_terms(problem, model, tau, path)
             loss = weighted_sum(terms, weights)
             if box and cfg.w_workspace:  # the path moves in this stage: keep it in the box
                 xb = model.position(tau)
@@ -614,7 +628,9 @@ def train_fast(problem: Problem, cfg: FastConfig) -> TrainResult:
         head = [*model.hnet.parameters(), model.q]
         # no L10 here: with the path frozen it could only pull tf below the kinematic value
         head_w = {**weights, "L10": 0.0}
-        steps += _lbfgs(head, pmp_closure(head, "lbfgs-head", head_w), cfg.head_iters, cfg.tol)
+        with torch.no_grad():  # the path is frozen: evaluate it once, not in every iteration
+            frozen = model.position_rate(tau)
+        steps += _lbfgs(head, pmp_closure(head, "lbfgs-head", head_w, path=frozen), cfg.head_iters, cfg.tol)
     if cfg.pmp_iters:
         steps += _lbfgs(params, pmp_closure(params, "lbfgs", weights, box=True), cfg.pmp_iters, cfg.tol)
     train_time = time.perf_counter() - t0
