@@ -62,6 +62,10 @@ class Collocation(Solver):
     presets = ("default", "fast")
     description = "CasADi/Ipopt Hermite-Simpson collocation, free tf, multi-start (fmm, straight, bends)"
 
+    @classmethod
+    def check_options(cls, preset, options):
+        CollocationConfig.from_options(preset or cls.presets[0], options)
+
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
         from baselines._nlp import Transcription

@@ -57,6 +57,10 @@ class Reference(Solver):
     requires = ("casadi", "skfmm")
     description = "fine-grid fast marching seed + collocation polish (static: certified; tv: best-known)"
 
+    @classmethod
+    def check_options(cls, preset, options):
+        ReferenceConfig.from_options(options)
+
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
         from baselines._nlp import Transcription

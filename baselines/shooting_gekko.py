@@ -99,6 +99,10 @@ class ShootingGekko(Solver):
                     "fields")
         return None
 
+    @classmethod
+    def check_options(cls, preset, options):
+        GekkoOptions.parse(options)
+
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
         self.opt = GekkoOptions.parse(self.options)

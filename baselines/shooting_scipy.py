@@ -400,6 +400,10 @@ class ShootingScipy(Solver):
     requires = ("scipy", "casadi")
     description = "indirect PMP shooting: heading sweep + graph-seeded multiple shooting, Newton, least_squares"
 
+    @classmethod
+    def check_options(cls, preset, options):
+        ShootingOptions.parse(options)
+
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
         self.opt = ShootingOptions.parse(self.options)

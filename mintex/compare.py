@@ -32,6 +32,7 @@ import numpy as np
 from mintex import solvers as registry
 from mintex.cli import ArgumentParser, UsageError, parse_options, run_main
 from mintex.isolation import _remove_tree
+from mintex.options import OptionError
 from mintex.problem import Field, Problem, ProblemError
 from mintex.runstore import DELTA_PAPER_BASELINES, ROW_KEYS, RunStore, add_deltas, clean
 
@@ -226,6 +227,11 @@ def resolve(args) -> dict:
     baselines = [args.paper_baseline] if args.paper_baseline else [n for n in DELTA_PAPER_BASELINES if n in names]
     presets = {n: (args.preset if args.preset in registry.get(n).presets else None) for n in names}
     resolved_presets = {n: presets[n] or registry.get(n).presets[0] for n in names}
+    for n in names:  # every solver option checked before anything is written or solved
+        try:
+            registry.get(n).check_options(presets[n], options[n])
+        except OptionError as exc:
+            raise UsageError(f"--option {n}: {exc}") from None
     out = Path(args.out) if args.out else Path("runs") / f"{field_name}-{args.preset}"
     config = {
         "field": args.field, "problem": problem.to_json(), "trials": args.trials, "seed": args.seed,

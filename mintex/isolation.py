@@ -42,6 +42,7 @@ import threading
 import time
 import traceback
 
+from mintex.options import OptionError
 from mintex.problem import Problem
 from mintex.trajectory import SolverOutput
 
@@ -160,6 +161,9 @@ def _child(conn, name, problem, preset, options, parent_pid=None, tmpdir=None,
         solver = cls(problem, preset, options)
         build = time.perf_counter() - t0
         conn.send(("built", build, solver.config(), solver.versions()))
+    except OptionError as exc:  # the user's input: the caller may report it as such
+        conn.send(("invalid", f"build failed: {type(exc).__name__}: {exc}", str(exc)))
+        return
     except BaseException as exc:  # noqa: BLE001
         conn.send(("error", f"build failed: {type(exc).__name__}: {exc}", traceback.format_exc()))
         return
@@ -192,6 +196,7 @@ class SolverWorker:
         self.conn = None
         self.build_time_s: float | None = None
         self.build_error: str | None = None
+        self.invalid_option: str | None = None  # the message, when the build failed on an invalid option
         self.config: dict = {}
         self.versions: dict = {}
         self.tmpdir: str | None = None  # the child's private temporary folder (while it runs)
@@ -222,9 +227,10 @@ class SolverWorker:
             self.close()
             self.build_error = "build crashed (worker process died)"
             return False
-        if msg[0] == "error":
+        if msg[0] in ("error", "invalid"):
             self.close()
             self.build_error = msg[1]
+            self.invalid_option = msg[2] if msg[0] == "invalid" else None
             return False
         _, self.build_time_s, self.config, self.versions = msg
         self.build_error = None

@@ -60,27 +60,31 @@ def coerce(value, default):
     return type(default)(value)
 
 
+class OptionError(ValueError):
+    """An invalid solver option: the user's input, not a solver failure (``mintex.solve`` exits 2)."""
+
+
 def apply_options(cfg, options: dict | None, skip=(), context: str = ""):
     """Set the dataclass instance ``cfg``'s fields from ``options`` and return it.  Keys in
     ``skip`` are left alone (the caller handles them); an unknown key or a value of the wrong
-    kind raises ValueError with a one-line message (``context`` goes after "unknown", e.g.
+    kind raises OptionError (a ValueError) with a one-line message (``context`` goes after "unknown", e.g.
     " for preset fast")."""
     names = [f.name for f in dataclasses.fields(cfg)]
     for key, value in (options or {}).items():
         if key in skip:
             continue
         if key not in names:
-            raise ValueError(f"option {key!r}: unknown{context} (known: {', '.join([*skip, *names])})")
+            raise OptionError(f"option {key!r}: unknown{context} (known: {', '.join([*skip, *names])})")
         default = getattr(cfg, key)
         try:
             setattr(cfg, key, coerce(value, default))
         except (TypeError, ValueError, OverflowError):
-            raise ValueError(f"option {key} = {value!r}: expected {type(default).__name__}") from None
+            raise OptionError(f"option {key} = {value!r}: expected {type(default).__name__}") from None
     return cfg
 
 
 def check_choice(key: str, value, choices) -> None:
-    """ValueError unless ``value`` is one of ``choices``."""
+    """OptionError unless ``value`` is one of ``choices``."""
     if value not in choices:
-        raise ValueError(f"option {key} = {value!r}: choose {', '.join(map(str, choices[:-1]))} or {choices[-1]}"
+        raise OptionError(f"option {key} = {value!r}: choose {', '.join(map(str, choices[:-1]))} or {choices[-1]}"
                          if len(choices) > 1 else f"option {key} = {value!r}: must be {choices[0]}")

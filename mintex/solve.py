@@ -21,6 +21,7 @@ from pathlib import Path
 from mintex import solvers
 from mintex.cli import EXIT_FAILED, EXIT_OK, ArgumentParser, UsageError, parse_options, run_main
 from mintex.evaluate import MISS_TOL, score
+from mintex.options import OptionError
 from mintex.problem import Problem, load_problem
 from mintex.trajectory import SolverOutput
 
@@ -64,12 +65,16 @@ def run_solver(cls, problem: Problem, preset, options, timeout=None):
 
         with SolverWorker(cls.name, problem, preset, options, build_timeout=timeout) as w:
             if not w.start():
+                if w.invalid_option:
+                    raise UsageError(f"--option: {w.invalid_option}")
                 return SolverOutput.failed(w.build_error or "build failed"), 0.0, 0.0
             out, wall = w.solve(problem, timeout)
             return out, w.build_time_s or 0.0, wall
     t0 = time.perf_counter()
     try:
         solver = cls(problem, preset, options)
+    except OptionError as exc:
+        raise UsageError(f"--option: {exc}") from None
     except Exception as exc:  # noqa: BLE001 - a build failure is a failed solve
         return SolverOutput.failed(f"build failed: {type(exc).__name__}: {exc}"), 0.0, 0.0
     build = time.perf_counter() - t0

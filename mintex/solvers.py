@@ -63,6 +63,12 @@ class Solver:
         self.options = dict(options or {})
 
     @classmethod
+    def check_options(cls, preset: str | None, options: dict) -> None:
+        """Raise :class:`mintex.options.OptionError` for an invalid option, without building
+        (the runner calls it for every solver before the first solve).  Solvers with a typed
+        config resolve it here; the default accepts anything (the build checks it then)."""
+
+    @classmethod
     def skip(cls, problem: Problem) -> str | None:
         """Why this solver cannot solve ``problem`` (None if it can)."""
         if problem.field.kind not in cls.handles:

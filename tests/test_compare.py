@@ -321,6 +321,9 @@ def test_parallel_rows_equal_serial(tmp_path, uniform, fake_run, mode):
     ["--field", "BADJSON"], ["--field", "BADFIELD"], ["--goal", "99", "0"], ["--min-separation", "1000"],
     ["--option", "fake-line"], ["--option", "other.k=1"], ["--seed", "-1"], ["--paper-baseline", "fake-arc"],
     ["--bogus"], ["--exclude", "nope"], ["--solvers", "fake-line", "--exclude", "fake-arc"],
+    ["--solvers", "collocation", "--option", "collocation.nodes=3"],  # checked before any build
+    ["--solvers", "pinn", "--option", "pinn.width=0"],
+    ["--solvers", "shooting-gekko", "--option", "shooting-gekko.seeds=x"],
 ], ids=lambda b: " ".join(b))
 def test_invalid_options_exit_2_and_write_nothing(tmp_path, capsys, bad):
     (tmp_path / "bad.json").write_text("{not json")

@@ -52,3 +52,15 @@ def test_every_solver_reports_a_bad_option_the_same_way(name):
     cls = solvers.get(name)
     with pytest.raises(ValueError, match=r"^option 'no_such_option': unknown"):
         cls(paper_problem("paper-static"), None, {"no_such_option": 1})
+
+
+@pytest.mark.parametrize("preset,key,value", [("fast", "n_points", 1), ("fast", "width", 0),
+                                              ("fast", "refine_iters", -1), ("fast", "path_points", 1),
+                                              ("paper", "epochs", -5), ("paper", "costate_depth", 0),
+                                              ("smoke", "n_out", 0)])
+def test_pinn_rejects_sizes_and_counts_out_of_range(preset, key, value):
+    from mintex.pinn.single import make_config
+
+    with pytest.raises(ValueError, match=rf"^option {key} = {value}: must be "):
+        make_config(preset, {key: value})
+    make_config(preset, {key: 2})  # in range: accepted

@@ -90,6 +90,9 @@ def test_solve_cli_timeout_kills_and_exits_1(tmp_path):
     (["{good}", "--solver", "straight-line", "--timeout", "-1"], "--timeout -1.0: must be > 0"),
     (["{good}", "--solver", "straight-line", "--bogus"], "unrecognized arguments: --bogus"),
     (["{neg}", "--solver", "straight-line"], "speed = -1.0: must be > 0"),
+    (["{good}", "--solver", "collocation", "--option", "nodes=3"], "--option: option 'nodes': unknown"),
+    (["{good}", "--solver", "collocation", "--option", "N=x", "--timeout", "60"],  # built in a child
+     "--option: option N = 'x': expected int"),
 ])
 def test_invalid_input_exits_2_with_one_line(tmp_path, args, message):
     (tmp_path / "good.json").write_text(TINY.dumps())

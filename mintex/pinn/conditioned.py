@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from mintex import threat
-from mintex.options import apply_options, check_choice
+from mintex.options import OptionError, apply_options, check_choice
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
 from mintex.trajectory import SolverOutput, Trajectory
@@ -109,9 +109,11 @@ def resolve_config(preset: str, options: dict | None = None) -> ConditionedConfi
     check_choice("dtype", cfg.dtype, ("float32", "float64"))
     for key in ("width", "depth", "costate_width", "costate_depth", "batch", "n_tau"):
         if getattr(cfg, key) < 1:
-            raise ValueError(f"option {key}={getattr(cfg, key)}: must be >= 1")
-    if cfg.epochs < 0 or cfg.n_out < 2:
-        raise ValueError("option epochs must be >= 0 and n_out >= 2")
+            raise OptionError(f"option {key} = {getattr(cfg, key)!r}: must be >= 1")
+    if cfg.epochs < 0:
+        raise OptionError(f"option epochs = {cfg.epochs!r}: must be >= 0")
+    if cfg.n_out < 2:
+        raise OptionError(f"option n_out = {cfg.n_out!r}: must be >= 2")
     return cfg
 
 
@@ -527,6 +529,10 @@ class _Conditioned(Solver):
     requires = ("torch",)
     presets = tuple(PRESETS)
     kind = "pair"
+
+    @classmethod
+    def check_options(cls, preset, options):
+        resolve_config(preset or cls.presets[0], options)
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from mintex.options import OptionError
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
 from mintex.trajectory import SolverOutput, Trajectory
@@ -25,16 +26,21 @@ class PinnSolver(Solver):
     presets = ("fast", "paper", "smoke")
     description = "PINN on the PMP conditions, trained per pair (fast: ours; paper: the seed paper's)"
 
-    def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
-        super().__init__(problem, preset, options)
+    @classmethod
+    def check_options(cls, preset, options):
         from mintex.pinn.single import make_config
 
-        self.cfg = make_config(self.preset, self.options)
-        if self.cfg.device == "cuda":
+        cfg = make_config(preset or cls.presets[0], options)
+        if cfg.device == "cuda":
             import torch
 
             if not torch.cuda.is_available():
-                raise ValueError("option device='cuda': CUDA is not available (use auto or cpu)")
+                raise OptionError("option device='cuda': CUDA is not available (use auto or cpu)")
+        return cfg
+
+    def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
+        super().__init__(problem, preset, options)
+        self.cfg = self.check_options(self.preset, self.options)
 
     def config(self) -> dict:
         d = dataclasses.asdict(self.cfg)
