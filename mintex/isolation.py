@@ -233,7 +233,7 @@ class SolverWorker:
             self.invalid_option = msg[2] if msg[0] == "invalid" else None
             return False
         _, self.build_time_s, self.config, self.versions = msg
-        self.build_error = None
+        self.build_error = self.invalid_option = None
         return True
 
     @property
