@@ -64,13 +64,13 @@ class Collocation(Solver):
 
     @classmethod
     def check_options(cls, preset, options):
-        CollocationConfig.from_options(preset or cls.presets[0], options)
+        return CollocationConfig.from_options(preset or cls.presets[0], options)
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
         from baselines._nlp import Transcription
 
-        self.cfg = CollocationConfig.from_options(self.preset, self.options)
+        self.cfg = self.check_options(self.preset, self.options)
         ipopt = {"max_iter": self.cfg.max_iter, "tol": self.cfg.tol}
         self.nlp = Transcription(problem, self.cfg.N, ipopt)
         self.nlp.warm_up()

@@ -59,13 +59,13 @@ class Reference(Solver):
 
     @classmethod
     def check_options(cls, preset, options):
-        ReferenceConfig.from_options(options)
+        return ReferenceConfig.from_options(options)
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
         from baselines._nlp import Transcription
 
-        self.cfg = ReferenceConfig.from_options(self.options)
+        self.cfg = self.check_options(self.preset, self.options)
         ipopt = {"max_iter": self.cfg.max_iter, "tol": self.cfg.tol}
         self.coarse = Transcription(problem, self.cfg.N, ipopt)
         self.coarse.warm_up()

@@ -101,11 +101,11 @@ class ShootingGekko(Solver):
 
     @classmethod
     def check_options(cls, preset, options):
-        GekkoOptions.parse(options)
+        return GekkoOptions.parse(options)
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
-        self.opt = GekkoOptions.parse(self.options)
+        self.opt = self.check_options(self.preset, self.options)
         self.ode = HeadingODE(problem)  # compiled once per field; only used for the seeds
 
     def config(self) -> dict:

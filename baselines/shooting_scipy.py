@@ -402,11 +402,11 @@ class ShootingScipy(Solver):
 
     @classmethod
     def check_options(cls, preset, options):
-        ShootingOptions.parse(options)
+        return ShootingOptions.parse(options)
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
-        self.opt = ShootingOptions.parse(self.options)
+        self.opt = self.check_options(self.preset, self.options)
         kind = _CostateShooting if problem.field.time_varying else _StaticShooting
         self.method = kind(problem, self.opt)  # compiles the field's right-hand side once
 

@@ -83,6 +83,15 @@ def apply_options(cfg, options: dict | None, skip=(), context: str = ""):
     return cfg
 
 
+def check_at_least(cfg, bounds: dict) -> None:
+    """OptionError unless every field of ``cfg`` named in ``bounds`` (name -> smallest allowed
+    value; names the config lacks are ignored) is at least its bound."""
+    for key, low in bounds.items():
+        value = getattr(cfg, key, low)
+        if value < low:
+            raise OptionError(f"option {key} = {value!r}: must be >= {low}")
+
+
 def check_choice(key: str, value, choices) -> None:
     """OptionError unless ``value`` is one of ``choices``."""
     if value not in choices:

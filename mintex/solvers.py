@@ -63,10 +63,12 @@ class Solver:
         self.options = dict(options or {})
 
     @classmethod
-    def check_options(cls, preset: str | None, options: dict) -> None:
+    def check_options(cls, preset: str | None, options: dict):
         """Raise :class:`mintex.options.OptionError` for an invalid option, without building
         (the runner calls it for every solver before the first solve).  Solvers with a typed
-        config resolve it here; the default accepts anything (the build checks it then)."""
+        config resolve and return it here (their ``__init__`` uses the same call); the default
+        accepts anything (the build checks it then) and returns None."""
+        return None
 
     @classmethod
     def skip(cls, problem: Problem) -> str | None:

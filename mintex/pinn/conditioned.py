@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from mintex import threat
-from mintex.options import OptionError, apply_options, check_choice
+from mintex.options import apply_options, check_at_least, check_choice
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
 from mintex.trajectory import SolverOutput, Trajectory
@@ -101,19 +101,15 @@ SOLVER_OPTIONS = ("checkpoint",)
 
 
 def resolve_config(preset: str, options: dict | None = None) -> ConditionedConfig:
-    """The preset's config with ``options`` applied; unknown keys raise ValueError."""
+    """The preset's config with ``options`` applied; unknown keys, bad types or values out of
+    range raise OptionError."""
     if preset not in PRESETS:
         raise ValueError(f"preset {preset!r}: choose from {', '.join(PRESETS)}")
     cfg = apply_options(ConditionedConfig(**PRESETS[preset]), options, skip=SOLVER_OPTIONS)
     check_choice("warm_start", cfg.warm_start, ("fmm", "line"))
     check_choice("dtype", cfg.dtype, ("float32", "float64"))
-    for key in ("width", "depth", "costate_width", "costate_depth", "batch", "n_tau"):
-        if getattr(cfg, key) < 1:
-            raise OptionError(f"option {key} = {getattr(cfg, key)!r}: must be >= 1")
-    if cfg.epochs < 0:
-        raise OptionError(f"option epochs = {cfg.epochs!r}: must be >= 0")
-    if cfg.n_out < 2:
-        raise OptionError(f"option n_out = {cfg.n_out!r}: must be >= 2")
+    check_at_least(cfg, {**{k: 1 for k in ("width", "depth", "costate_width", "costate_depth", "batch", "n_tau")},
+                         "epochs": 0, "n_out": 2})
     return cfg
 
 
@@ -532,11 +528,11 @@ class _Conditioned(Solver):
 
     @classmethod
     def check_options(cls, preset, options):
-        resolve_config(preset or cls.presets[0], options)
+        return resolve_config(preset or cls.presets[0], options)
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
-        self.cfg = resolve_config(self.preset, self.options)
+        self.cfg = self.check_options(self.preset, self.options)
         self.models: dict = {}  # goal (or None for pinn-pair) -> (model, train_info)
         ckpt = self.options.get("checkpoint")
         if ckpt:

@@ -39,7 +39,7 @@ from torch import nn
 from torch.func import jvp
 
 from mintex import threat
-from mintex.options import OptionError, apply_options, check_choice
+from mintex.options import OptionError, apply_options, check_at_least, check_choice
 from mintex.pinn.losses import (
     TERM_NAMES,
     Annealer,
@@ -140,27 +140,24 @@ class SmokeConfig(FastConfig):
 
 PRESET_CONFIGS = {"fast": FastConfig, "paper": PaperConfig, "smoke": SmokeConfig}
 
-
-def make_config(preset: str, options: dict | None = None):
-    """The preset's config with ``options`` applied; unknown keys or bad types raise ValueError."""
-    cfg = apply_options(PRESET_CONFIGS[preset](), options, context=f" for preset {preset}")
-    check_choice("device", cfg.device, ("auto", "cpu", "cuda"))
-    check_choice("derivatives", getattr(cfg, "derivatives", "jvp"), ("tangent", "jvp"))
-    check_choice("dtype", cfg.dtype, ("float32", "float64"))
-    for key, low in _AT_LEAST.items():
-        value = getattr(cfg, key, low)
-        if value < low:
-            raise OptionError(f"option {key} = {value!r}: must be >= {low}")
-    if getattr(cfg, "path_points", 0) == 1:
-        raise OptionError("option path_points = 1: must be 0 (= n_points) or >= 2")
-    return cfg
-
-
 # Smallest allowed value of the size and count options (those a config has).
 _AT_LEAST = {"n_points": 2, "n_out": 2, "width": 1, "depth": 1, "state_width": 1, "state_depth": 1,
              "costate_width": 1, "costate_depth": 1, "epochs": 0, "decay_epoch": 0, "path_iters": 0,
              "path_points": 0, "refine_iters": 0, "fit_iters": 0, "adam_epochs": 0, "head_iters": 0,
              "pmp_iters": 0, "threads": 0}
+
+
+def make_config(preset: str, options: dict | None = None):
+    """The preset's config with ``options`` applied; unknown keys, bad types or values out of
+    range raise OptionError."""
+    cfg = apply_options(PRESET_CONFIGS[preset](), options, context=f" for preset {preset}")
+    check_choice("device", cfg.device, ("auto", "cpu", "cuda"))
+    check_choice("derivatives", getattr(cfg, "derivatives", "jvp"), ("tangent", "jvp"))
+    check_choice("dtype", cfg.dtype, ("float32", "float64"))
+    check_at_least(cfg, _AT_LEAST)
+    if getattr(cfg, "path_points", 0) == 1:
+        raise OptionError("option path_points = 1: must be 0 (= n_points) or >= 2")
+    return cfg
 
 
 @dataclass
