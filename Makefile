@@ -4,8 +4,8 @@ STAMP   := .venv/.installed
 TRIALS  ?= 50
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test lint benchmark benchmark-static benchmark-tv benchmark-x0 benchmark-paper smoke \
-        bench-classical bench-conditioned benchmark-pinn benchmark-pinn-static benchmark-pinn-tv clean
+.PHONY: install test lint benchmark benchmark-static benchmark-tv benchmark-x0 benchmark-paper benchmark-repeats \
+        smoke bench-classical bench-conditioned bench-invariance benchmark-pinn benchmark-pinn-static benchmark-pinn-tv clean
 
 install: $(STAMP)
 
@@ -68,9 +68,36 @@ smoke: $(STAMP)
 		--option shooting-gekko.per_guess_time=10 --out runs/smoke
 	$(PY) -m mintex.report runs/smoke
 
-# Per-solver benchmarks whose printed figures are quoted in the README.
+# The classical solvers, each preset a labelled variant, on the paper-static pairs, serial (their
+# timings do not disturb each other), then the report. benchmarks/classical.py stays for what rows do
+# not hold: collocation's mesh check (--option collocation.mesh_check=true) and its printed summary.
+CLASSICAL := collocation:default,collocation:fast,shooting-scipy,shooting-gekko,reference
 bench-classical: $(STAMP)
-	$(PY) benchmarks/classical.py --trials $(TRIALS)
+	$(PY) -m mintex.compare --field paper-static --trials $(TRIALS) --solvers $(CLASSICAL) --timeout 120 \
+		--resume --out runs/classical-static
+	$(PY) -m mintex.report runs/classical-static
+
+# Seed spread: REPEATS seeds of every stochastic solver (the per-pair networks on the seeded pairs; the
+# conditioned ones with the goal fixed, so that each repeat trains one model) on REPEAT_TRIALS pairs per
+# paper field, reference giving delta; deterministic solvers run once. Hours; resumable.
+REPEATS ?= 3
+REPEAT_TRIALS ?= 20
+REPEAT_PRESET ?= fast
+REPEAT_PER_PAIR := pinn,pinn-shooting,neural-direct,reference
+REPEAT_CONDITIONED := pinn-x0,pinn-pair,nn-x0,nn-pair,reference
+COMPARE_REPEATS := $(PY) -m mintex.compare --trials $(REPEAT_TRIALS) --repeats $(REPEATS) --preset $(REPEAT_PRESET) \
+	--workers $(WORKERS) --timeout $(TIMEOUT) --resume
+benchmark-repeats: $(STAMP)
+	$(COMPARE_REPEATS) --field paper-static --solvers $(REPEAT_PER_PAIR) --out runs/repeats-static
+	$(PY) -m mintex.report runs/repeats-static
+	$(COMPARE_REPEATS) --field paper-time-varying --solvers $(REPEAT_PER_PAIR) --out runs/repeats-time-varying
+	$(PY) -m mintex.report runs/repeats-time-varying
+	$(COMPARE_REPEATS) --field paper-static --goal 10 8 --solvers $(REPEAT_CONDITIONED) \
+		--out runs/repeats-conditioned-static
+	$(PY) -m mintex.report runs/repeats-conditioned-static
+	$(COMPARE_REPEATS) --field paper-time-varying --goal 10 8 --solvers $(REPEAT_CONDITIONED) \
+		--out runs/repeats-conditioned-time-varying
+	$(PY) -m mintex.report runs/repeats-conditioned-time-varying
 
 # The per-pair networks side by side on the make-benchmark pairs: the fast PINN, neural-direct
 # (not a PINN), the PINN -> shooting hybrid, shooting from its own guesses, and reference (~1.7 h at
@@ -94,6 +121,15 @@ benchmark-pinn-tv: $(STAMP)
 
 bench-conditioned: $(STAMP)
 	$(PY) benchmarks/conditioned.py --trials $(TRIALS)
+
+# Units, quarter turns, mirror images, reversal and the lam/c shift (mintex.scaling) on more cases than
+# make test: the classical solvers should agree within 1e-6 (rows beyond it are marked !); the spread of
+# shooting-gekko, nn-pair and pinn-pair is reported. CASES random compositions per field on top of the
+# named ones. A few hours: gekko and the networks rebuild or retrain for every transformed problem (the
+# classical solvers alone take minutes: benchmarks/invariance.py --solvers collocation,reference,shooting-scipy).
+CASES ?= 2
+bench-invariance: $(STAMP)
+	$(PY) benchmarks/invariance.py --cases $(CASES) --fields paper-static,paper-time-varying,random:1
 
 clean:
 	rm -rf .pytest_cache .ruff_cache reports/smoke runs/smoke

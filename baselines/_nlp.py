@@ -14,7 +14,8 @@ The NLP is declared once per field with ``casadi.Opti`` (:class:`Transcription`)
 and handed to one Ipopt instance (``nlpsol``, ``expand=True``, MUMPS); start and
 goal enter as bounds on the first and last node, so each solve only changes
 those bounds and the initial guess, never the NLP.
-The threat c comes from :mod:`mintex.threat` evaluated on CasADi symbols.
+The threat c and the kinematics come from :mod:`mintex.threat` and :func:`mintex.pmp.velocity`
+evaluated on CasADi symbols.
 
 A converged solution is accepted only if its headings, integrated through the
 kinematics, end within ``replay_tol`` (1 cm) of the goal: on time-varying fields
@@ -39,6 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mintex import threat
+from mintex.pmp import velocity
 from mintex.problem import Problem
 from mintex.trajectory import Trajectory
 
@@ -122,8 +124,8 @@ class Transcription:
         Um = opti.variable(1, N)  # headings at the interval midpoints
         T = opti.variable()  # final time tf
         h = T / N
-        F = v * ca.vertcat(ca.cos(U), ca.sin(U))  # velocity at nodes (2, N+1)
-        Fm = v * ca.vertcat(ca.cos(Um), ca.sin(Um))  # velocity at midpoints (2, N)
+        F = ca.vertcat(*velocity(v, U))  # velocity at nodes (2, N+1)
+        Fm = ca.vertcat(*velocity(v, Um))  # velocity at midpoints (2, N)
         Xm = 0.5 * (X[:, :-1] + X[:, 1:]) + h / 8 * (F[:, :-1] - F[:, 1:])
         tau = np.linspace(0.0, 1.0, N + 1)
         t_nodes = T * ca.DM(tau).T
@@ -275,21 +277,46 @@ def start_paths(tr: Transcription, problem: Problem, bends=(), fmm_grid: int = 0
     return out
 
 
-def multistart(tr: Transcription, problem: Problem, paths, fallback_only: bool = False):
+def _cheapest(attempts: list[Attempt]) -> Attempt | None:
+    ok = [a for a in attempts if a.result.success and np.isfinite(a.result.cost)]
+    return min(ok, key=lambda a: a.result.cost) if ok else None
+
+
+def multistart(tr: Transcription, problem: Problem, paths, fallback_only: bool = False, record=None):
     """Solve from every labelled path; returns (the cheapest converged Attempt or None, all attempts).
-    With ``fallback_only`` a path is tried only while no earlier one has converged."""
+    With ``fallback_only`` a path is tried only while no earlier one has converged.  ``record``
+    (a :class:`mintex.trajectory.CheckpointRecorder`) gets the cheapest converged solution so far
+    whenever a start changes it, labelled "start <label>"."""
     import time
 
-    attempts = []
+    attempts, best = [], None
     for label, path in paths:
         if fallback_only and any(a.result.success for a in attempts):
             break
         t0 = time.perf_counter()
         res = tr.solve(problem.start, problem.goal, tr.guess_from_path(problem.start, problem.goal, path))
         attempts.append(Attempt(label, res, time.perf_counter() - t0))
-    ok = [a for a in attempts if a.result.success and np.isfinite(a.result.cost)]
-    best = min(ok, key=lambda a: a.result.cost) if ok else None
+        now = _cheapest(attempts)
+        if record is not None and now is not best:
+            record.add(f"start {label}", lambda now=now: now.result.trajectory)
+        best = now
     return best, attempts
+
+
+def mesh_sweep(transcriptions, problem: Problem, path, record) -> None:
+    """Solve the coarse meshes ``transcriptions`` in order, the first from the polyline ``path``, each
+    next one from the previous converged solution; each converged solution goes to ``record``
+    (a :class:`mintex.trajectory.CheckpointRecorder`) labelled "N=<mesh intervals>".  Converged means
+    Ipopt's status: the heading-replay test of :meth:`Transcription.solve` is not applied here (coarse
+    meshes fail it by construction; the evaluator's replay scores each checkpoint)."""
+    prev = None
+    for tr in transcriptions:
+        guess = (tr.guess_from_path(problem.start, problem.goal, path) if prev is None
+                 else tr.guess_from_trajectory(prev))
+        res = tr.solve(problem.start, problem.goal, guess)
+        if res.info.get("return_status") in SUCCESS_STATUSES and res.trajectory is not None:
+            prev = res.trajectory
+            record.add(f"N={tr.N}", lambda traj=prev: traj)
 
 
 def summary(attempts: list[Attempt]) -> list[dict]:

@@ -14,6 +14,13 @@ Co-states come from the multipliers of the collocation defects.  With
 ``mesh_check=true`` the best solution is re-solved on a 2N mesh and
 ``info["mesh_check"]`` reports the relative change of the NLP cost.
 
+Checkpoints (``checkpoints=true``, the default): the cheapest converged solution so far after
+each start that changes it.  ``sweep=[10,25,50]`` first solves those coarser meshes, the
+first from the first start's guess, each next from the previous solution, and records each
+one Ipopt converged ("N=10", ...; coarse meshes fail the 1 cm heading-replay test, the evaluator
+scores them); the multi-start at N then runs as without the sweep (same answer,
+later by the sweep's time).
+
     python -m mintex.solve problem.json --solver collocation [--preset fast]
         [--option N=200] [--option mesh_check=true] [--option 'bends=[0.3,-0.3,0.6]']
 
@@ -28,10 +35,10 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass
 
-from mintex.options import apply_options, check_at_least
+from mintex.options import OptionError, apply_options, check_at_least
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
-from mintex.trajectory import SolverOutput
+from mintex.trajectory import CheckpointRecorder, SolverOutput
 
 
 @dataclass
@@ -45,17 +52,23 @@ class CollocationConfig:
     mesh_check: bool = False  # re-solve the best solution at 2N and report the cost change
     max_iter: int = 200  # Ipopt iteration limit per start (converged starts mostly take 10-60)
     tol: float = 1e-8  # Ipopt tolerance
+    checkpoints: bool = True  # record the best solution after each start (SolverOutput.checkpoints)
+    sweep: tuple = ()  # coarser meshes solved first, warm-started in turn, as checkpoints (e.g. [10, 25, 50])
 
     @staticmethod
     def from_options(preset: str, options: dict) -> CollocationConfig:
         cfg = apply_options(CollocationConfig(fallback_only=(preset == "fast")), options)
         check_at_least(cfg, {"N": 2, "max_iter": 1, "fmm_grid": 0})
+        if any(not float(n).is_integer() or not 2 <= n < cfg.N for n in cfg.sweep):
+            raise OptionError(f"option sweep = {list(cfg.sweep)}: mesh sizes must be integers in [2, N = {cfg.N})")
+        cfg.sweep = tuple(int(n) for n in cfg.sweep)
         return cfg
 
 
 @register
 class Collocation(Solver):
     name = "collocation"
+    order, paper_baseline_rank, plot_rank = 0, 3, 6  # ranks: see mintex.solvers.Solver
     handles = ("static", "time_varying")
     requires = ("casadi", "skfmm")
     presets = ("default", "fast")
@@ -73,6 +86,10 @@ class Collocation(Solver):
         ipopt = {"max_iter": self.cfg.max_iter, "tol": self.cfg.tol}
         self.nlp = Transcription(problem, self.cfg.N, ipopt)
         self.nlp.warm_up()
+        self.sweep = []
+        for n in sorted(set(self.cfg.sweep)) if self.cfg.checkpoints else ():
+            self.sweep.append(Transcription(problem, n, ipopt))
+            self.sweep[-1].warm_up()
         self.nlp2 = None
         if self.cfg.mesh_check:
             self.nlp2 = Transcription(problem, 2 * self.cfg.N, ipopt)
@@ -90,13 +107,19 @@ class Collocation(Solver):
         # The fast-marching seed goes first on time-varying fields too (the field's time average is only
         # a heuristic there, but measured on 12 pairs of the paper's field it converged in 11 instead of
         # 26 median iterations and to an equal or cheaper extremal on every pair than the straight line).
+        rec = CheckpointRecorder(cfg.checkpoints)
         paths = _nlp.start_paths(self.nlp, problem, cfg.bends, cfg.fmm_grid if use_fmm else 0, cfg.straight)
-        best, attempts = _nlp.multistart(self.nlp, problem, paths, cfg.fallback_only)
+        if self.sweep and paths:
+            _nlp.mesh_sweep(self.sweep, problem, paths[0][1], rec)
+        best, attempts = _nlp.multistart(self.nlp, problem, paths, cfg.fallback_only, rec if rec.enabled else None)
+        if best is not None and rec.checkpoints and rec.checkpoints[-1].trajectory is best.result.trajectory:
+            rec.checkpoints.pop()  # the answer itself: SolverOutput.trajectory
         iters = sum(a.result.iterations for a in attempts)
         info = {"starts": _nlp.summary(attempts), "N": cfg.N}
         if best is None:
             last = next((a.result.trajectory for a in reversed(attempts) if a.result.trajectory is not None), None)
-            return SolverOutput("failed", _nlp.failure_message(attempts), last, iters, info)
+            return SolverOutput("failed", _nlp.failure_message(attempts), last, iters, info,
+                                checkpoints=rec.checkpoints)
         info.update(best_start=best.label, nlp_cost=best.result.cost, tf=best.result.trajectory.tf)
         if self.nlp2 is not None:
             t0 = time.perf_counter()
@@ -109,4 +132,4 @@ class Collocation(Solver):
         n_ok = sum(a.result.success for a in attempts)
         msg = (f"best of {n_ok}/{len(attempts)} converged starts: {best.label} "
                f"(J_nlp = {best.result.cost:.6g}, tf = {best.result.trajectory.tf:.4g} s)")
-        return SolverOutput("ok", msg, best.result.trajectory, iters, info)
+        return SolverOutput("ok", msg, best.result.trajectory, iters, info, checkpoints=rec.checkpoints)

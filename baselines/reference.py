@@ -1,4 +1,4 @@
-"""`reference`: the best path we can certify (static fields) or the best we know (time-varying).
+"""`reference`: the best-known path, with a certified lower bound of the optimum on static fields.
 
 Static fields: fast marching solves the Eikonal equation |grad T| = (lam + c)/v
 on a fine grid (:mod:`mintex.eikonal`); its traced path lies in the basin of
@@ -6,15 +6,18 @@ the global optimum up to grid error.  That path and a set of generic guesses
 (straight line, lateral detours) are solved with the Hermite-Simpson NLP on the
 N = 100 mesh, and the ``polish`` cheapest distinct results are re-solved on a
 finer mesh (``N_fine``, default 300).  The cheapest polished solution is the
-reference; ``info["fmm_cost"]`` is the grid's estimate T(start) of the optimal
-cost and ``info["fmm_gap"]`` the relative difference to the polished cost (a
-certificate up to grid error: a gap of order the grid error means no better
-basin exists).
+reference, a best-known answer: a local polish of a grid seed is not a proof of
+global optimality.  What is proved is a lower bound: :mod:`mintex.lower_bound` turns the
+grid's T into a function phi with |grad phi| <= (lam + c)/v on the whole workspace, so
+J* >= phi(start) - phi(goal) = ``info["lower_bound"]``, and ``info["certified_gap"]`` =
+(J - lower_bound) / J bounds how far the reference's cost J (its NLP cost) can be above the
+optimum.  ``info["fmm_cost"]`` is the grid's estimate T(start) of the optimal cost and
+``info["fmm_gap"]`` its relative difference to the polished cost (an estimate, not a bound).
 
 Time-varying fields: no global method is used; the reference is the best of a
 wide multi-start (straight, detours of +-0.15 ... +-0.8, the fast-marching path of
-the time-averaged field) polished on the fine mesh.  It is a *best-known*
-reference, not a certified one (``info["certified"] = False``).
+the time-averaged field) polished on the fine mesh.  It is best-known and has no
+bound (``info["lower_bound"]`` is None).
 
     python -m mintex.solve problem.json --solver reference [--option N_fine=400]
 """
@@ -41,20 +44,24 @@ class ReferenceConfig:
     bends: tuple = ()  # lateral detour guesses; empty = STATIC_BENDS / TV_BENDS by field kind
     max_iter: int = 500  # Ipopt iteration limit per start
     tol: float = 1e-9  # Ipopt tolerance (tighter than `collocation`)
+    bound: bool = True  # static fields: compute the certified lower bound (mintex.lower_bound)
+    bound_iterations: int = 1  # slowness corrections of the bound (each one more fast marching)
 
     @staticmethod
     def from_options(options: dict) -> ReferenceConfig:
         cfg = apply_options(ReferenceConfig(), options)
-        check_at_least(cfg, {"N": 2, "N_fine": 2, "max_iter": 1})
+        check_at_least(cfg, {"N": 2, "N_fine": 2, "max_iter": 1, "fmm_grid": 3, "bound_iterations": 0})
         return cfg
 
 
 @register
 class Reference(Solver):
     name = "reference"
+    order, paper_baseline_rank, plot_rank = 3, 0, 5  # ranks: see mintex.solvers.Solver
     handles = ("static", "time_varying")
     requires = ("casadi", "skfmm")
-    description = "fine-grid fast marching seed + collocation polish (static: certified; tv: best-known)"
+    description = ("fine-grid fast marching seed + collocation polish: best-known path; "
+                   "static: certified lower bound, gap in the message")
 
     @classmethod
     def check_options(cls, preset, options):
@@ -87,7 +94,7 @@ class Reference(Solver):
         paths = [("fmm", fmm_path)] + _nlp.start_paths(self.coarse, problem, bends, 0, True)
         _, attempts = _nlp.multistart(self.coarse, problem, paths)
         iters = sum(a.result.iterations for a in attempts)
-        info = {"starts": _nlp.summary(attempts), "certified": not tv, "N": cfg.N, "N_fine": cfg.N_fine}
+        info = {"starts": _nlp.summary(attempts), "N": cfg.N, "N_fine": cfg.N_fine, "lower_bound": None}
         if not tv:
             info["fmm_cost"] = fmm_cost
         ok = sorted((a for a in attempts if a.result.success), key=lambda a: a.result.cost)
@@ -114,9 +121,21 @@ class Reference(Solver):
         else:  # no polish converged: the coarse optimum is still a valid (less accurate) answer
             best, res, mesh = distinct[0], distinct[0].result, cfg.N
         info.update(best_start=best.label, nlp_cost=res.cost, mesh=mesh, tf=res.trajectory.tf)
+        kind = "best-known (multi-start; no bound on time-varying fields)"
         if not tv:
             info["fmm_gap"] = float((fmm_cost - res.cost) / res.cost) if np.isfinite(fmm_cost) else None
-        kind = "certified (fast-marching seeded)" if not tv else "best-known (multi-start, not certified)"
+            kind = "best-known (fast-marching seeded)"
+            if cfg.bound:
+                info.update(self._certificate(problem, tt, res.cost))
+                kind += f", certified within {info['certified_gap']:.2%} (J* >= {info['lower_bound']:.6g})"
         msg = (f"{kind}: {best.label} polished on N = {mesh} (J_nlp = {res.cost:.8g}, "
                f"tf = {res.trajectory.tf:.5g} s)")
         return SolverOutput("ok", msg, res.trajectory, iters, info)
+
+    def _certificate(self, problem: Problem, tt, cost: float) -> dict:
+        """The lower bound of the optimum from the seed's fast marching (:mod:`mintex.lower_bound`)."""
+        from mintex.lower_bound import lower_bound
+
+        lb = lower_bound(problem, tt, iterations=self.cfg.bound_iterations)
+        return {"lower_bound": lb.value, "certified_gap": float((cost - lb.value) / cost),
+                "bound_ratio_min": lb.ratio_min, "bound_s": lb.seconds}

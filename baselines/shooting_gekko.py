@@ -12,19 +12,13 @@ whole problem is solved by Gekko's local
 IPOPT (``GEKKO(remote=False)``: nothing leaves the machine) in simultaneous mode
 (IMODE 6) under several initial guesses for psi0; the least-cost converged path
 wins, as in the paper.  Option ``refine_nodes=4`` re-solves the winner once from its own
-path with 4 collocation nodes per interval instead of 3: with 61 time points and
-NODES = 3 Gekko's discretization error puts its cost ~1.7e-4 below the true optimum (the
-path is not quite flyable: its replay misses the goal by ~1.5 mm); the refined path is
-within ~3e-6 of it.  The refinement keeps tf within 5 % of the winner's (unbounded, Ipopt
-wanders off to another extremal) and is kept only if it converges within 1 % of its cost.
-It is off by default: it adds 4-8 s per pair and converged on 2 of the 3 pairs tried (the
-evaluator's flown cost already scores the coarse path honestly, see :mod:`mintex.evaluate`).
-Solving every guess with NODES = 4 directly is as accurate but changes which extremal the
-guesses converge to.  The threat is written once in :mod:`mintex.threat`, which evaluates
-it on Gekko variables.
+path with 4 collocation nodes per interval instead of 3 (tf kept within 5 % of the winner's,
+kept only if it converges within 1 % of its cost); off by default, why: docs/shooting.md.
+The threat and the heading ODE are written once, in :mod:`mintex.threat` and
+:func:`mintex.pmp.heading_system`, which evaluate them on Gekko variables.
 
 Guesses (``seeds``): ``sweep`` (default) takes psi0, tf and the whole initial
-profile from the heading sweep of :mod:`baselines._heading_ode`; ``uniform``
+profile from the heading sweep of :mod:`baselines._shooting.heading_sweep`; ``uniform``
 spreads ``guesses`` headings around the start-goal direction over a straight-line
 profile (closest to the paper's description, less reliable).  When none of them converges,
 ``fallback`` more are tried: first the sweep candidates whose path stays in the workspace box
@@ -32,7 +26,7 @@ profile (closest to the paper's description, less reliable).  When none of them 
 keeps an exact extremal given as the profile where the plain start (derivative variables at
 0, ~tf v infeasible) lets IPOPT's first step throw it away; the first guesses stay without it
 (there the 61-point sequential simulation of a sensitive path can drift to another extremal).
-See docs/shooting.md for the measurements.
+Method, options and limits: docs/shooting.md.
 
     python -m mintex.solve problem.json --solver shooting-gekko [--option guesses=4]
 """
@@ -46,10 +40,12 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from baselines._heading_ode import HeadingODE, heading_sweep, static_costates
+from baselines._shooting.heading_sweep import heading_sweep
+from baselines._shooting.ode import HeadingODE, static_costates
 from mintex import threat
 from mintex.evaluate import wall_clearance
 from mintex.options import apply_options, check_choice
+from mintex.pmp import heading_system
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
 from mintex.trajectory import SolverOutput, Trajectory
@@ -87,6 +83,11 @@ def _gekko_message(exc: Exception) -> str:
 @register
 class ShootingGekko(Solver):
     name = "shooting-gekko"
+    order, paper_baseline_rank, plot_rank = 2, 1, 8  # ranks: see mintex.solvers.Solver
+    # Works in the problem's own units, as the paper ran it: which extremal this local solver converges to
+    # changes with the units either way (a 16 m symmetric-peak problem scaled by 0.5 ... 3 flips between the
+    # detour and the straight line over the peak), so a copy in the paper's units would not make it invariant.
+    nondimensional = False
     handles = ("static",)
     requires = ("gekko", "casadi", "scipy")
     description = "the paper's baseline: reduced heading TPBVP in Gekko (local IPOPT), multiple psi0 guesses"
@@ -122,12 +123,12 @@ class ShootingGekko(Solver):
         if (seeds or o.seeds) == "uniform":
             offs = np.linspace(-spread, spread, count) if count > 1 else np.zeros(1)
             return [(base + d, problem.distance / problem.speed, None) for d in offs]
-        self.ode.problem = problem
-        cands = heading_sweep(self.ode, o.headings,
+        ode = self.ode.at(problem)
+        cands = heading_sweep(ode, o.headings,
                               max_candidates=max(count, o.sweep_candidates) if in_box_first else count)
         inside, outside = [], []
         for psi0, tc in zip(cands.psi0, cands.t):
-            sol = self.ode.integrate(psi0, tc, 1e-8, t_eval=tau * tc)
+            sol = ode.integrate(psi0, tc, 1e-8, t_eval=tau * tc)
             if sol.success and sol.y.shape[1] == n:
                 ok = not in_box_first or wall_clearance(problem.workspace, sol.y[:2].T) >= 0.0
                 (inside if ok else outside).append((float(psi0), float(tc), sol.y.T.copy()))
@@ -190,10 +191,12 @@ class ShootingGekko(Solver):
             c0 = m.Intermediate(threat.value(f, x1, x2, 0.0))
             g1, g2 = threat.gradient(f, x1, x2, 0.0)
             c1, c2 = m.Intermediate(g1), m.Intermediate(g2)
-            m.Equation(x1.dt() == tf * v * m.cos(psi))
-            m.Equation(x2.dt() == tf * v * m.sin(psi))
-            m.Equation(psi.dt() == tf * v * (m.cos(psi) * c2 - m.sin(psi) * c1) / (lam + c0))
-            m.Equation(cost.dt() == tf * (lam + c0))
+            # The reduced heading ODE on tau = t / tf: speed tf v, and the running cost times tf.
+            dx1, dx2, dpsi, running = heading_system(lam, tf * v, c0, c1, c2, psi)
+            m.Equation(x1.dt() == dx1)
+            m.Equation(x2.dt() == dx2)
+            m.Equation(psi.dt() == dpsi)
+            m.Equation(cost.dt() == tf * running)
             # Shooting: psi(0) and tf must put x(tf) on the goal.  (Hard terminal constraints
             # leave IPOPT a square system it rejects, so the miss is minimized instead and
             # checked against miss_tol below.)

@@ -26,7 +26,7 @@ child process, ``--timeout`` per solve).  Every trajectory is scored by
 - break-even number of queries = training time / (reference time per pair - query time).
 
 Reference results can be cached (``--reference-cache``) so a rerun does not solve them again
-(:mod:`benchmarks._reference`, shared with ``benchmarks/pinn.py``: one cache file can serve both).
+(:mod:`benchmarks._reference`).
 A side-by-side summary of all solvers is printed last.  ``--preset`` applies to the solvers
 that have it (``line`` is a ``pinn-*`` preset); the others use their default.
 """
@@ -53,7 +53,7 @@ from mintex.presets import paper_problem  # noqa: E402
 
 X0_MIN_SEPARATION = 10.0  # metres between an -x0 query start and the fixed goal (as sample_pairs uses)
 THROUGHPUT_BATCH = 1000
-CONDITIONED = ("nn-x0", "pinn-x0", "nn-pair", "pinn-pair")
+CONDITIONED = tuple(e.name for e in solvers.entries() if e.cls is not None and e.cls.conditioned)
 
 
 def parse_args(argv=None):

@@ -3,12 +3,15 @@
     python -m mintex.compare --field paper-static --trials 50 --preset fast --out runs/static
     python -m mintex.compare --field paper-time-varying --workers 2 --resume --out runs/tv
     python -m mintex.compare --field my_field.json --solvers collocation,reference --dask local:2
+    python -m mintex.compare --solvers collocation:fast,collocation,pinn:paper,pinn:fast --repeats 3 \
+        --option pinn:paper.anneal=false --out runs/variants
 
-Each (trial, solver) gives one flat row in ``runs/NAME/results.jsonl`` (see
-:mod:`mintex.runstore` for the folder layout and the crash-safety rules).  Solvers are
-built once per worker in a killable child process (:class:`mintex.isolation.SolverWorker`);
+Each (trial, solver label, repeat) gives one flat row in ``runs/NAME/results.jsonl``, built by
+:mod:`mintex.rows` (see :mod:`mintex.runstore` for the folder layout and the crash-safety rules;
+:mod:`mintex.variants` for labels, options and repeats; :mod:`mintex.executors` for where the solves
+run).  Solvers are built once per worker in a killable child process (:class:`mintex.isolation.SolverWorker`);
 a solve that raises, crashes or outlives ``--timeout`` becomes a ``failed``/``timeout``
-row and the run goes on.  ``--resume`` runs only the missing (trial, solver) solves.
+row and the run goes on.  ``--resume`` runs only the missing (trial, solver, repeat) solves.
 SIGTERM or Ctrl-C stops the run at once: the solves in flight are abandoned (with ``--workers``
 the pool's workers and their solver processes are killed), finished rows are kept.  If the runner
 is killed outright (SIGKILL), its pool workers and their solver processes die with it.
@@ -19,8 +22,6 @@ Make the report with ``python -m mintex.report runs/NAME``.
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
-import os
 import signal
 import sys
 import threading
@@ -29,34 +30,46 @@ from pathlib import Path
 
 import numpy as np
 
+from mintex import executors
 from mintex import solvers as registry
-from mintex.cli import ArgumentParser, UsageError, parse_options, run_main
-from mintex.isolation import _remove_tree
-from mintex.options import OptionError
-from mintex.problem import Field, Problem, ProblemError
-from mintex.runstore import DELTA_PAPER_BASELINES, ROW_KEYS, RunStore, add_deltas, clean
+from mintex.cli import ArgumentParser, UsageError, run_main
+from mintex.evaluate import MISS_TOL_DIVISOR
+from mintex.loader import load_field_spec
+from mintex.problem import Problem, ProblemError
+from mintex.rows import add_deltas, clean
+from mintex.runstore import CHECKPOINTS_FIELD, RunStore
+from mintex.variants import select_solvers, solver_config, variant
 
 PRESETS = ("fast", "paper", "smoke")
 DEFAULT_TIMEOUT = 120.0  # seconds per solve; the paper's Gekko runs took 10-600 s on an M1
 # Run-identity keys: --resume refuses a run folder whose stored values differ.
 IDENTITY_KEYS = ("problem", "seed", "min_separation", "goal", "solvers", "solver_presets", "options",
-                 "timeout", "paper_baselines")
+                 "timeout", "paper_baselines", "repeats", "seeding")
+IDENTITY_DEFAULTS = {"repeats": 1, "seeding": {}}  # what a run stored before these keys existed had
 
 
 # ---------------------------------------------------------------------------------------
 # Option parsing and validation (nothing is written before all of this has passed)
 # ---------------------------------------------------------------------------------------
 def build_parser() -> ArgumentParser:
-    ap = ArgumentParser(prog="python -m mintex.compare", description=__doc__.split("\n")[0])
+    ap = ArgumentParser(prog="python -m mintex.compare", description=__doc__.split("\n")[0],
+                        epilog="A row is feasible when its replayed terminal miss and workspace excursion are "
+                               f"within the workspace's longer side / {MISS_TOL_DIVISOR} (0.05 m on the paper's "
+                               "30 m workspace), recorded in metres as the row's miss_tol.")
     ap.add_argument("--trials", type=int, default=50, help="number of endpoint pairs (default 50)")
     ap.add_argument("--field", default="paper-static",
                     help="field preset (paper-static, paper-time-varying, random:SEED, random-tv:SEED) "
                          "or a problem/field JSON file (default paper-static)")
-    ap.add_argument("--solvers", help="comma-separated solver names (default: all available)")
+    ap.add_argument("--solvers", help="comma-separated solver names, NAME:PRESET for a labelled variant "
+                                      "with its own preset (default: all available)")
     ap.add_argument("--exclude", help="comma-separated solver names to leave out of the default list")
     ap.add_argument("--preset", default="fast", choices=PRESETS,
                     help="solver preset, passed to solvers that have it (default fast)")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the endpoint pairs (default 0)")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="seed of the endpoint pairs and of the repeats' derived solver seeds (default 0)")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="solves per (trial, stochastic solver), each with its own derived seed; deterministic "
+                         "solvers run once (default 1: every solver once, with its configured seed)")
     ap.add_argument("--min-separation", type=float, default=None, metavar="METRES",
                     help="minimum start-goal distance (default mintex.pairs.DEFAULT_MIN_SEPARATION)")
     ap.add_argument("--goal", type=float, nargs=2, metavar=("X1", "X2"),
@@ -66,7 +79,8 @@ def build_parser() -> ArgumentParser:
     ap.add_argument("--build-timeout", type=float, default=None,
                     help="hard limit on a solver's one-time build/training in seconds (default none)")
     ap.add_argument("--option", action="append", metavar="SOLVER.KEY=VALUE",
-                    help="solver option, e.g. pinn.epochs=2000 (VALUE parsed as JSON when it parses)")
+                    help="solver option, e.g. pinn.epochs=2000, or for one variant pinn:paper.anneal=false "
+                         "(VALUE parsed as JSON when it parses)")
     ap.add_argument("--paper-baseline", metavar="SOLVER",
                     help="solver whose right-Riemann cost is the paper's analytic cost for delta_paper "
                          "(default: the first of reference, shooting-gekko, shooting-scipy, collocation "
@@ -78,32 +92,6 @@ def build_parser() -> ArgumentParser:
     ap.add_argument("--resume", action="store_true", help="continue the run in --out (only missing solves)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
-
-
-def resolve_problem(arg: str) -> tuple[Problem, str]:
-    """The problem of a --field value and a short name for the run folder."""
-    from mintex.presets import field_preset, paper_problem
-
-    path = Path(arg)
-    if arg.endswith(".json") or path.exists():
-        if not path.is_file():
-            raise UsageError(f"--field {arg}: no such file")
-        try:
-            obj = json.loads(path.read_text())
-        except (OSError, UnicodeDecodeError) as exc:
-            raise UsageError(f"--field {arg}: cannot read ({exc})") from None
-        except json.JSONDecodeError as exc:
-            raise UsageError(f"--field {arg}: malformed JSON ({exc.msg} at line {exc.lineno})") from None
-        try:
-            if isinstance(obj, dict) and "workspace" in obj:
-                return Problem.from_json(obj), path.stem
-            return paper_problem(Field.from_json(obj, "field")), path.stem
-        except ProblemError as exc:
-            raise UsageError(f"--field {arg}: {exc}") from None
-    try:
-        return paper_problem(field_preset(arg, "--field")), arg.replace(":", "-")
-    except ProblemError as exc:
-        raise UsageError(str(exc)) from None
 
 
 def make_pairs(problem: Problem, trials: int, seed: int, min_sep: float, goal) -> np.ndarray:
@@ -125,55 +113,6 @@ def make_pairs(problem: Problem, trials: int, seed: int, min_sep: float, goal) -
         m *= 4
 
 
-def parse_solver_options(items, names) -> dict[str, dict]:
-    out: dict[str, dict] = {n: {} for n in names}
-    for item in items or []:
-        head, sep, _ = item.partition("=")
-        solver, dot, key = head.partition(".")
-        if not sep or not dot or not key:
-            raise UsageError(f"--option {item!r}: expected SOLVER.KEY=VALUE")
-        if solver not in out:
-            raise UsageError(f"--option {item!r}: solver {solver!r} is not in this run ({', '.join(names)})")
-        out[solver].update(parse_options([item[len(solver) + 1:]]))
-    return out
-
-
-def select_solvers(arg: str | None, options_arg, exclude: str | None = None) -> tuple[list[str], dict[str, dict]]:
-    if exclude is not None and arg is not None:
-        raise UsageError("--exclude: only with the default solver list (not with --solvers)")
-    dropped = [n.strip() for n in (exclude or "").split(",") if n.strip()]
-    for n in dropped:
-        if n not in registry.SOLVER_NAMES and n not in registry.discover():
-            raise UsageError(f"--exclude: unknown solver {n!r}")
-    if arg is not None:
-        names = list(dict.fromkeys(n.strip() for n in arg.split(",") if n.strip()))
-        if not names:
-            raise UsageError("--solvers: empty list")
-        for n in names:
-            try:
-                registry.get(n)
-            except KeyError as exc:
-                raise UsageError(f"--solvers: {exc.args[0]}") from None
-        options = parse_solver_options(options_arg, names)
-        for n in names:
-            cls = registry.get(n)
-            if cls.needs_checkpoint and not options[n].get("checkpoint"):
-                raise UsageError(f"--solvers: {n} answers from a trained model; pass --option {n}.checkpoint=FILE")
-    else:
-        names = registry.available()
-        # Solvers that answer from a trained model join the default list only with a checkpoint.
-        given = {o.partition(".")[0] for o in (options_arg or []) if ".checkpoint=" in o}
-        names = [n for n in names if (not registry.get(n).needs_checkpoint or n in given) and n not in dropped]
-        if not names:
-            raise UsageError("--solvers: no solver is available (see python -m mintex.solve --list)")
-        options = parse_solver_options(options_arg, names)
-    for n, opts in options.items():
-        ckpt = opts.get("checkpoint")
-        if ckpt is not None and not Path(str(ckpt)).is_file():
-            raise UsageError(f"--option {n}.checkpoint={ckpt}: no such file")
-    return names, options
-
-
 def check_dask(address: str) -> None:
     try:
         import distributed  # noqa: F401
@@ -187,12 +126,12 @@ def check_dask(address: str) -> None:
         raise UsageError(f"--dask {address}: expected HOST:PORT, tcp://HOST:PORT or local:N")
 
 
-def resolve(args) -> dict:
-    """Validate every option and return the run configuration (raises UsageError)."""
-    from mintex.pairs import DEFAULT_MIN_SEPARATION
-
+def check_numbers(args) -> None:
+    """UsageError for an out-of-range count, seed or limit, or a conflicting executor choice."""
     if args.trials < 1:
         raise UsageError(f"--trials {args.trials}: must be >= 1")
+    if args.repeats < 1:
+        raise UsageError(f"--repeats {args.repeats}: must be >= 1")
     if args.seed < 0:
         raise UsageError(f"--seed {args.seed}: must be >= 0")
     if not args.timeout > 0:
@@ -205,10 +144,39 @@ def resolve(args) -> dict:
         raise UsageError("--dask and --workers: choose one")
     if args.dask:
         check_dask(args.dask)
+
+
+def check_resume(store: RunStore, config: dict, resume: bool) -> None:
+    """UsageError unless ``--out`` is new, or holds a run that ``--resume`` may continue."""
+    out = store.path
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a folder")
+    if store.exists():
+        if not resume:
+            raise UsageError(f"--out {out}: a run is already there; pass --resume to continue it "
+                             "or choose another --out")
+        try:
+            old = store.config()
+        except (OSError, json.JSONDecodeError):
+            raise UsageError(f"--out {out}: config.json is unreadable; cannot resume") from None
+        for key in IDENTITY_KEYS:
+            stored = clean(old.get(key, IDENTITY_DEFAULTS.get(key)))
+            if stored != clean(config[key]):
+                raise UsageError(f"--resume: {key} differs from the run stored in {out} "
+                                 f"(stored {json.dumps(stored)[:80]})")
+    elif out.is_dir() and any(p.name in ("results.jsonl", "pending.jsonl") for p in out.iterdir()):
+        raise UsageError(f"--out {out}: holds rows but no config.json; not a run folder")
+
+
+def resolve(args) -> dict:
+    """Validate every option and return the run configuration (raises UsageError)."""
+    from mintex.pairs import DEFAULT_MIN_SEPARATION
+
+    check_numbers(args)
     min_sep = DEFAULT_MIN_SEPARATION if args.min_separation is None else args.min_separation
     if not np.isfinite(min_sep) or min_sep < 0:
         raise UsageError(f"--min-separation {min_sep}: must be >= 0")
-    problem, field_name = resolve_problem(args.field)
+    problem, field_name = load_field_spec(args.field, "--field")  # a ProblemError names the preset or file
     goal = None
     if args.goal is not None:
         goal = [float(v) for v in args.goal]
@@ -221,285 +189,18 @@ def resolve(args) -> dict:
     except ValueError as exc:
         raise UsageError(f"--min-separation {min_sep:g}: {exc}") from None
     names, options = select_solvers(args.solvers, args.option, args.exclude)
-    if args.paper_baseline is not None and args.paper_baseline not in names:
-        raise UsageError(f"--paper-baseline {args.paper_baseline}: not one of the run's solvers "
-                         f"({', '.join(names)})")
-    baselines = [args.paper_baseline] if args.paper_baseline else [n for n in DELTA_PAPER_BASELINES if n in names]
-    presets = {n: (args.preset if args.preset in registry.get(n).presets else None) for n in names}
-    resolved_presets = {n: presets[n] or registry.get(n).presets[0] for n in names}
-    for n in names:  # every solver option checked before anything is written or solved
-        try:
-            registry.get(n).check_options(presets[n], options[n])
-        except OptionError as exc:
-            raise UsageError(f"--option {n}: {exc}") from None
+    solver_part, presets = solver_config(args, names, options)
     out = Path(args.out) if args.out else Path("runs") / f"{field_name}-{args.preset}"
     config = {
         "field": args.field, "problem": problem.to_json(), "trials": args.trials, "seed": args.seed,
-        "min_separation": min_sep, "goal": goal, "solvers": names, "preset": args.preset,
-        "solver_presets": resolved_presets, "options": options, "paper_baselines": baselines,
+        "min_separation": min_sep, "goal": goal, "preset": args.preset, **solver_part,
         "timeout": args.timeout,
         "build_timeout": args.build_timeout, "workers": args.workers, "dask": args.dask,
         "parallel": bool(args.workers > 1 or args.dask), "out": str(out),
     }
     store = RunStore(out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out}: exists and is not a folder")
-    if store.exists():
-        if not args.resume:
-            raise UsageError(f"--out {out}: a run is already there; pass --resume to continue it "
-                             "or choose another --out")
-        try:
-            old = store.config()
-        except (OSError, json.JSONDecodeError):
-            raise UsageError(f"--out {out}: config.json is unreadable; cannot resume") from None
-        for key in IDENTITY_KEYS:
-            if clean(old.get(key)) != clean(config[key]):
-                raise UsageError(f"--resume: {key} differs from the run stored in {out} "
-                                 f"(stored {json.dumps(clean(old.get(key)))[:80]})")
-    elif out.is_dir() and any(p.name in ("results.jsonl", "pending.jsonl") for p in out.iterdir()):
-        raise UsageError(f"--out {out}: holds rows but no config.json; not a run folder")
+    check_resume(store, config, args.resume)
     return {"config": config, "pairs": pairs, "problem": problem, "presets": presets, "store": store}
-
-
-# ---------------------------------------------------------------------------------------
-# One (trial, solver) task: runs in the main process, a local worker or a Dask worker
-# ---------------------------------------------------------------------------------------
-_CACHE: dict[tuple[str, str], object] = {}  # (run id, solver) -> SolverWorker of this process
-_LOCK = threading.Lock()
-_RUNNER_PID: int | None = None  # in a local pool worker: the runner's pid (see _pool_init)
-RUNNER_POLL_S = 0.5  # how often a local pool worker checks that the runner is still its parent
-
-
-def _allow_children() -> None:
-    """Pool and Dask workers may be daemonic; solver processes need a non-daemonic parent."""
-    proc = mp.current_process()
-    if proc.daemon:
-        proc._config["daemon"] = False  # documented multiprocessing workaround
-
-
-def close_all() -> None:
-    """Stop every solver process this process holds."""
-    for w in list(_CACHE.values()):
-        w.close()
-    _CACHE.clear()
-
-
-def _worker_for(spec: dict, solver: str):
-    from mintex.isolation import SolverWorker
-
-    key = (spec["run_id"], solver)
-    if key not in _CACHE:
-        for k in [k for k in _CACHE if k[0] != spec["run_id"]]:  # a Dask worker reused by another run
-            _CACHE.pop(k).close()
-        problem = Problem.from_json(spec["problem"])
-        w = SolverWorker(solver, problem, spec["presets"][solver], spec["options"][solver],
-                         build_timeout=spec["build_timeout"])
-        _CACHE[key] = w  # before the (possibly long) build, so that _exit_now() sees its process
-        w.start()
-    return _CACHE[key]
-
-
-def _cpu_seconds(out) -> float | None:
-    """The solver's CPU seconds for the solve (``info["cpu_s"]``, set by ``Solver.run``); None when
-    absent (a timeout, a crashed or skipped solve) or not a finite number."""
-    v = (out.info or {}).get("cpu_s")
-    try:
-        v = float(v)
-    except (TypeError, ValueError):
-        return None
-    return v if np.isfinite(v) else None
-
-
-def execute_task(spec: dict, trial: int, solver: str) -> dict:
-    """Solve and score one (trial, solver); returns the row (without deltas), the
-    trajectory arrays and the solver's resolved config/versions."""
-    from mintex.evaluate import score
-    from mintex.trajectory import SolverOutput
-
-    if _RUNNER_PID is not None and os.getppid() != _RUNNER_PID:
-        _exit_now()  # a local pool worker whose runner died: start no new trial
-    with _LOCK:
-        _allow_children()
-        start, goal = spec["pairs"][trial]
-        problem = Problem.from_json(spec["problem"]).with_endpoints(start, goal)
-        cls = registry.get(solver)
-        try:
-            reason = cls.skip(problem)
-        except Exception as exc:  # noqa: BLE001 - a broken skip() must not stop the run
-            reason = f"skip() raised {type(exc).__name__}: {exc}"
-        info, build, wall, skipped = {}, None, 0.0, bool(reason)
-        if reason:
-            out = SolverOutput("failed", f"skipped: {reason}")
-        else:
-            w = _worker_for(spec, solver)
-            if not w.alive and w.build_error:
-                out = SolverOutput.failed(w.build_error)
-            else:
-                out, wall = w.solve(problem, spec["timeout"])
-            build = w.build_time_s
-            info = {"config": w.config, "versions": w.versions}
-        from mintex.evaluate import Evaluation
-
-        cpu = _cpu_seconds(out)  # kept when the evaluator fails the row below
-        try:
-            ev = score(problem, out)
-        except Exception as exc:  # noqa: BLE001 - a trajectory the evaluator chokes on is a failed row
-            ev = Evaluation()
-            out = SolverOutput("failed", f"evaluation failed: {type(exc).__name__}: {exc}"[:300])
-        traj = out.trajectory
-        traj_arrays = None
-        if traj is not None and traj.check() is None:
-            traj_arrays = {"t": traj.t, "x": traj.x, "psi": traj.psi, "p": traj.p}
-        row = {
-            "trial": trial, "solver": solver, "status": out.status, "message": str(out.message or "")[:500],
-            "skipped": skipped, "cost": ev.cost, "cost_paper": ev.cost_paper, "replay_cost": ev.replay_cost,
-            "flown_cost": ev.flown_cost, "terminal_miss": ev.terminal_miss,
-            "workspace_excursion": ev.workspace_excursion, "tf": ev.tf,
-            "feasible": ev.feasible,
-            "delta": None, "delta_paper": None, "delta_paper_vs": None, **ev.residuals,
-            "costate_source": ev.costate_source or None, "wall_time_s": wall,
-            "cpu_s": cpu, "build_time_s": build,
-            "iterations": out.iterations, "seed": spec["seed"], "preset": spec["resolved_presets"][solver],
-            "start": list(start), "goal": list(goal), "parallel": spec["parallel"],
-        }
-        row = clean({k: row[k] for k in ROW_KEYS})
-        return {"row": row, "trajectory": clean(traj_arrays) if traj_arrays else None, "info": clean(info)}
-
-
-# ---------------------------------------------------------------------------------------
-# Executors: serial, local processes, Dask
-# ---------------------------------------------------------------------------------------
-def _exit_now(code: int = 1) -> None:
-    """Kill this process's solver processes and their groups, remove their temporary folders and
-    exit at once.  Takes no lock and touches no SolverWorker state beyond reading pids, so it is
-    safe from a signal handler or a thread while the main thread is inside a solve."""
-    try:
-        procs = []
-        for w in list(_CACHE.values()):
-            proc = getattr(w, "proc", None)
-            pid = getattr(proc, "pid", None)
-            if pid:
-                procs.append((pid, getattr(w, "tmpdir", None)))
-        for pid, _ in procs:
-            for kill in (os.killpg, os.kill):
-                try:
-                    kill(pid, signal.SIGKILL)
-                except OSError:
-                    pass
-        for _, tmpdir in procs:
-            _remove_tree(tmpdir, tries=3)  # retries: a just-killed process may still finish a write
-    finally:
-        os._exit(code)
-
-
-def _watch_runner(parent_pid: int) -> None:
-    while True:
-        time.sleep(RUNNER_POLL_S)
-        if os.getppid() != parent_pid:
-            _exit_now()
-
-
-def _pool_init(parent_pid: int, use_prctl: bool = False) -> None:
-    """Local pool worker: die with the runner, however it dies, and start no trial after it.
-
-    With ``use_prctl`` (the runner started this worker from its main thread; the kernel ties
-    PR_SET_PDEATHSIG to the *thread* that started the process) the kernel SIGKILLs this worker
-    the moment the runner exits; its solver processes then die with it (they hold PDEATHSIG and a
-    guardian, see :mod:`mintex.isolation`).  In every case a daemon thread also polls
-    ``os.getppid()`` and calls :func:`_exit_now`, which takes no lock (the main thread may be
-    inside a solve), and :func:`execute_task` checks the parent before each trial.  SIGTERM (the
-    runner stopping its pool) kills the solver processes and exits; SIGINT (Ctrl-C reaches the whole
-    foreground process group) is left to the runner, which then stops the pool."""
-    global _RUNNER_PID
-    _allow_children()
-    _RUNNER_PID = parent_pid
-    # Python-level handlers (not SIG_IGN), so the solver processes started from here get the defaults.
-    signal.signal(signal.SIGTERM, lambda signum, frame: _exit_now(128 + signum))
-    signal.signal(signal.SIGINT, lambda signum, frame: None)
-    if use_prctl:
-        from mintex.isolation import _set_pdeathsig
-
-        _set_pdeathsig(signal.SIGKILL)
-    threading.Thread(target=_watch_runner, args=(parent_pid,), daemon=True, name="mintex-runner-watch").start()
-    if os.getppid() != parent_pid:  # the runner died before we could ask
-        _exit_now()
-
-
-def run_serial(spec, tasks, on_start=None):
-    try:
-        for t, s in tasks:
-            if on_start is not None:
-                on_start(t, s)
-            yield execute_task(spec, t, s)
-    finally:
-        close_all()
-
-
-def _stop_pool(ex, grace: float = 2.0) -> None:
-    """Stop a local pool now (the run was interrupted): cancel the queued trials and end the workers,
-    with their solver processes, without waiting for the solves in flight."""
-    procs = list((getattr(ex, "_processes", None) or {}).values())
-    ex.shutdown(wait=False, cancel_futures=True)
-    for p in procs:  # SIGTERM: the worker kills its solver processes and exits (see _pool_init)
-        try:
-            p.terminate()
-        except (OSError, ValueError):
-            pass
-    deadline = time.monotonic() + grace
-    for p in procs:
-        p.join(max(0.0, deadline - time.monotonic()))
-    for p in procs:
-        if p.exitcode is None:
-            p.kill()
-            p.join(1.0)
-
-
-def run_pool(spec, tasks, workers: int):
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    # The executor starts its workers in submit(), i.e. in this thread: PR_SET_PDEATHSIG (which
-    # fires when the starting *thread* ends) is sound only when that is the main thread.
-    use_prctl = threading.current_thread() is threading.main_thread()
-    ex = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_pool_init,
-                             initargs=(os.getpid(), use_prctl))
-    finished = False
-    try:
-        futures = [ex.submit(execute_task, spec, t, s) for t, s in tasks]
-        for f in as_completed(futures):
-            yield f.result()
-        for _ in range(workers):  # let each worker stop its solver processes
-            ex.submit(close_all)
-        finished = True
-    finally:
-        if finished:
-            ex.shutdown(wait=True, cancel_futures=True)
-        else:  # an error, Ctrl-C, SIGTERM (see main) or the consumer stopped early
-            _stop_pool(ex)
-
-
-def run_dask(spec, tasks, address: str):
-    import logging
-
-    import dask
-    from distributed import Client, LocalCluster, as_completed
-
-    cluster = None
-    if address.startswith("local:"):
-        dask.config.set({"distributed.worker.daemon": False})
-        cluster = LocalCluster(n_workers=int(address[6:]), threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
-        client = Client(cluster)
-    else:
-        client = Client(address, timeout=30)
-    try:
-        futures = [client.submit(execute_task, spec, t, s, pure=False) for t, s in tasks]
-        for f in as_completed(futures):
-            yield f.result()
-        client.run(close_all)
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 # ---------------------------------------------------------------------------------------
@@ -535,10 +236,11 @@ class Progress:
             self.bar.update(1)
             self._postfix()
 
-    def now(self, trial: int, solver: str) -> None:
+    def now(self, trial: int, solver: str, repeat: int = 0) -> None:
         """Show what runs now (a first solve includes the solver's build, which can take minutes)."""
         if self.bar is not None:
-            self.bar.set_description_str(f"{self.desc} trial {trial} {solver}")
+            more = f" repeat {repeat}" if repeat else ""
+            self.bar.set_description_str(f"{self.desc} trial {trial} {solver}{more}")
 
     def close(self):
         if self.bar is not None:
@@ -577,77 +279,88 @@ def main(argv=None) -> int:
         restore()
 
 
-def _run(args, r, argv) -> int:
-    config, pairs, problem, store = r["config"], r["pairs"], r["problem"], r["store"]
-    names = config["solvers"]
+def write_run_files(store: RunStore, config: dict, pairs, problem, argv) -> tuple[dict, threading.Thread]:
+    """The run folder before any solve: pairs first, then problem, solvers, config; the environment
+    (machine info imports torch, seconds) is gathered in a thread while the first solves run."""
     from mintex.io import machine_info, package_versions
 
-    # -- the run folder: pairs first, then problem, environment, solvers, config ----------
     store.path.mkdir(parents=True, exist_ok=True)
     store.write_json("pairs.json", pairs)
     store.write_json("problem.json", problem.with_endpoints(*pairs[0]).to_json())
     environment: dict = {"python_executable": sys.executable}
-    # Machine info imports torch (seconds): gather it while the first solves run.
     env_thread = threading.Thread(target=lambda: environment.update(packages=package_versions(),
                                                                     machine=machine_info()), daemon=True)
     env_thread.start()
-    for n in names:
-        cls = registry.get(n)
+    for n in config["solvers"]:
+        cls = registry.get(variant(n)[0])
         store.update_solver_info(n, {"module": cls.__module__, "description": cls.description,
                                      "handles": list(cls.handles), "presets": list(cls.presets),
-                                     "preset": config["solver_presets"][n], "options": config["options"][n]})
+                                     "solver": cls.name, "preset": config["solver_presets"][n],
+                                     "options": config["options"][n], "repeats": config["solver_repeats"][n]})
     if store.exists():
         config["created"] = store.config().get("created")
     config["created"] = config.get("created") or time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     config["command"] = "python -m mintex.compare " + " ".join(sys.argv[1:] if argv is None else argv)
     store.write_json("config.json", config)
+    return environment, env_thread
 
-    complete, pending = store.load(names)
-    # Solvers are built on the first pair's problem (pinn-x0 and nn-x0 train for its goal: the --goal when fixed).
-    build_problem = problem.with_endpoints(*pairs[0]).to_json()
-    spec = {"run_id": f"{store.path.resolve()}:{config['created']}", "problem": build_problem,
-            "pairs": pairs.tolist(), "presets": r["presets"], "resolved_presets": config["solver_presets"],
-            "options": config["options"], "timeout": config["timeout"], "build_timeout": config["build_timeout"],
+
+def task_spec(store: RunStore, config: dict, pairs, problem, presets) -> dict:
+    """What every task needs (sent to each worker).  Solvers are built on the first pair's problem
+    (pinn-x0 and nn-x0 train for its goal: the --goal when fixed)."""
+    return {"run_id": f"{store.path.resolve()}:{config['created']}",
+            "problem": problem.with_endpoints(*pairs[0]).to_json(), "pairs": pairs.tolist(),
+            "solver_of": config["solver_classes"], "presets": presets,
+            "resolved_presets": config["solver_presets"], "options": config["options"],
+            "seeding": config["seeding"], "timeout": config["timeout"], "build_timeout": config["build_timeout"],
             "seed": config["seed"], "parallel": config["parallel"]}
 
+
+def _run(args, r, argv) -> int:
+    config, pairs, problem, store = r["config"], r["pairs"], r["problem"], r["store"]
+    names = config["solvers"]
+    expected = [(n, k) for n in names for k in range(config["solver_repeats"][n])]  # a trial's solves
+    environment, env_thread = write_run_files(store, config, pairs, problem, argv)
+    complete, pending = store.load(expected)
+    spec = task_spec(store, config, pairs, problem, r["presets"])
+
     def finish_trial(t):
-        rows = add_deltas([pending.pop((t, s)) for s in names], config["paper_baselines"])
-        store.append_trial(rows)
+        rows = [pending.pop((t, *k)) for k in expected]
+        checkpoints = [c for row in rows for c in row.pop(CHECKPOINTS_FIELD, None) or []]
+        add_deltas(rows, config["paper_baselines"])
+        store.append_trial(rows, checkpoints)
         complete[t] = rows
 
     for t in range(config["trials"]):  # trials whose solves all finished before a crash
-        if t not in complete and all((t, s) in pending for s in names):
+        if t not in complete and all((t, *k) in pending for k in expected):
             finish_trial(t)
-    tasks = [(t, s) for t in range(config["trials"]) if t not in complete
-             for s in names if (t, s) not in pending]
+    tasks = [(t, *k) for t in range(config["trials"]) if t not in complete
+             for k in expected if (t, *k) not in pending]
     known = [row for t in complete if t < config["trials"] for row in complete[t]] + list(pending.values())
     progress = Progress(len(tasks), names, known, not args.no_progress, store.path.name)
     seen_info: set[str] = set()
-    # Use the importable module (not __main__) so workers pickle the task functions by reference.
-    from mintex import compare as mod
-
     if args.dask:
-        results = mod.run_dask(spec, tasks, args.dask)
+        results = executors.run_dask(spec, tasks, args.dask)
     elif args.workers > 1:
-        results = mod.run_pool(spec, tasks, args.workers)
+        results = executors.run_pool(spec, tasks, args.workers)
     else:
-        results = mod.run_serial(spec, tasks, progress.now)
+        results = executors.run_serial(spec, tasks, progress.now)
     interrupted = True
     try:
         for res in results:
             row = res["row"]
-            t, s = row["trial"], row["solver"]
+            key = (row["trial"], row["solver"], row["repeat"])
             if res["trajectory"]:
-                store.save_trajectory(t, s, res["trajectory"])
-            store.append_pending(row)
-            pending[(t, s)] = row
-            if res["info"] and s not in seen_info:
-                seen_info.add(s)
-                store.update_solver_info(s, {"resolved_config": res["info"].get("config"),
-                                             "versions": res["info"].get("versions")})
+                store.save_trajectory(key[0], key[1], res["trajectory"], key[2])
+            store.append_pending(row, res["checkpoints"])
+            pending[key] = {**row, CHECKPOINTS_FIELD: res["checkpoints"]} if res["checkpoints"] else row
+            if res["info"] and row["solver"] not in seen_info:
+                seen_info.add(row["solver"])
+                store.update_solver_info(row["solver"], {"resolved_config": res["info"].get("config"),
+                                                         "versions": res["info"].get("versions")})
             progress.update(row)
-            if all((t, n) in pending for n in names):
-                finish_trial(t)
+            if all((key[0], *k) in pending for k in expected):
+                finish_trial(key[0])
         interrupted = False
     finally:
         progress.close()
@@ -656,13 +369,14 @@ def _run(args, r, argv) -> int:
         env_thread.join(1.0 if interrupted else 60)
         if "machine" in environment:
             store.write_json("environment.json", environment)
-    rows = [row for row in store.finalize(names) if row["trial"] < config["trials"]]
-    print_summary(rows, names, store.path)
+    rows = [row for row in store.finalize(expected) if row["trial"] < config["trials"]]
+    print_summary(rows, names, store.path, config)
     return 0
 
 
-def print_summary(rows, names, path) -> None:
+def print_summary(rows, names, path, config=None) -> None:
     print(f"{len(rows)} rows in {path / 'results.jsonl'}")
+    repeats = (config or {}).get("repeats", 1)
     for n in names:
         mine = [r for r in rows if r["solver"] == n]
         good = [r for r in mine if r["status"] == "ok" and r["feasible"]]
@@ -670,7 +384,11 @@ def print_summary(rows, names, path) -> None:
         cpus = [r["cpu_s"] for r in good if r.get("cpu_s") is not None]
         med = f"{np.median(walls):.3g} s" if walls else "-"
         cpu = f"{np.median(cpus):.3g} s" if cpus else "-"
-        print(f"  {n:16s} ok+feasible {len(good)}/{len(mine)}  median wall {med}  median CPU {cpu}")
+        note = ""
+        if repeats > 1:
+            k = (config or {}).get("solver_repeats", {}).get(n, 1)
+            note = f"  ({k} repeats)" if k > 1 else "  (deterministic: 1 repeat)"
+        print(f"  {n:16s} ok+feasible {len(good)}/{len(mine)}  median wall {med}  median CPU {cpu}{note}")
     print(f"report: python -m mintex.report {path}")
 
 

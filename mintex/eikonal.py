@@ -18,6 +18,8 @@ because solvers of both families use it (``baselines`` and ``mintex.pinn``).
 
 A time-varying field can be seeded the same way from a frozen snapshot of the
 field (e.g. its time average): the path is then only a guess, not an optimum.
+``travel_time(problem, n, slowness=S)`` marches a given slowness on the grid instead
+(:mod:`mintex.lower_bound` lowers it where the grid's T is too steep for its bound).
 """
 
 from __future__ import annotations
@@ -61,29 +63,40 @@ def mean_field(field: Field) -> Field:
     return replace(field, kind="static", scale=0.75 * field.scale)
 
 
+def grid_axes(problem: Problem, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The n x n grid's axes (g1, g2) on the workspace box, edges included."""
+    (a, b), (c, d) = problem.workspace
+    return np.linspace(a, b, n), np.linspace(c, d, n)
+
+
 def travel_time(problem: Problem, n: int = 301, order: int = 2, field: Field | None = None,
-                goal=None) -> TravelTime:
+                goal=None, slowness: np.ndarray | None = None) -> TravelTime:
     """Solve |grad T| = (lam + c)/v from the goal on an n x n grid of the workspace (static field;
     a time-varying field is replaced by ``field`` or by its time average); ``goal`` overrides the
-    problem's goal."""
+    problem's goal; ``slowness`` (n, n), indexed [j, i] = (x2, x1), replaces (lam + c)/v on the
+    grid (:mod:`mintex.lower_bound` lowers it where the grid's solution is too steep)."""
     import skfmm
 
     goal = np.asarray(problem.goal if goal is None else goal, float)
 
     f = field if field is not None else mean_field(problem.field)
-    (a, b), (c, d) = problem.workspace
-    g1, g2 = np.linspace(a, b, n), np.linspace(c, d, n)
+    g1, g2 = grid_axes(problem, n)
     X1, X2 = np.meshgrid(g1, g2)  # (n2, n1)
     dx = (g1[1] - g1[0], g2[1] - g2[0])
-    speed = problem.speed / (problem.lam + threat.value(f, X1, X2, 0.0))  # metres per unit cost
     r0 = 1.5 * max(dx)
-    phi = np.hypot(X1 - goal[0], X2 - goal[1]) - r0
+    r = np.hypot(X1 - goal[0], X2 - goal[1])
+    phi = r - r0
+    if slowness is None:
+        speed = problem.speed / (problem.lam + threat.value(f, X1, X2, 0.0))  # metres per unit cost
+        cost_rate = problem.lam + float(threat.value(f, goal[0], goal[1], 0.0))
+    else:
+        speed = 1.0 / slowness
+        cost_rate = float(slowness[phi <= 0].min()) * problem.speed
     T = skfmm.travel_time(phi, speed, dx=(dx[1], dx[0]), order=order)
     T = np.ma.filled(T, 0.0)
-    # Inside the disc (and on its rim) T is the straight-line cost to the goal.
-    c_goal = problem.lam + float(threat.value(f, goal[0], goal[1], 0.0))
-    r = np.hypot(X1 - goal[0], X2 - goal[1])
-    T = np.where(phi <= 0, r * c_goal / problem.speed, T + r0 * c_goal / problem.speed)
+    # Inside the disc (and on its rim) T is the straight-line cost to the goal (with a given
+    # slowness: at its least value in the disc).
+    T = np.where(phi <= 0, r * cost_rate / problem.speed, T + r0 * cost_rate / problem.speed)
     return TravelTime(g1, g2, np.asarray(T, float))
 
 

@@ -3,14 +3,15 @@
 For a :class:`~mintex.trajectory.Trajectory` it computes
 
 - ``cost``: J = int_0^tf (lam + c(x(t), t)) dt on the solver's own trajectory
-  (cubic-spline interpolant of its samples, 5-point Gauss-Legendre per sample interval);
+  (cubic-spline interpolant of its samples, 5-point Gauss-Legendre per sample interval,
+  :func:`mintex.pmp.interval_rule`);
 - ``cost_paper``: the paper's right Riemann sum on the solver's own points,
   sum_{i>=2} (t_i - t_{i-1}) (lam + c(x_i, t_i));
 - replay: psi(t) (unwrapped, cubic spline) integrated through the true kinematics
-  from the start with DOP853 (rtol = atol = 1e-10): ``terminal_miss`` =
+  from the start with DOP853 (rtol = 1e-10, atol 1e-10 in units near the paper's): ``terminal_miss`` =
   ||x_replay(tf) - goal|| and ``replay_cost`` = J along the replayed path;
 - ``flown_cost``: ``replay_cost`` plus the cost of flying on from the replay's end
-  point straight to the goal at speed v (5-point Gauss-Legendre, at the times
+  point straight to the goal at speed v (:func:`mintex.pmp.segment_exposure`, at the times
   tf .. tf + miss / v): the cost of a path that really flies the dynamics and really
   reaches the goal;
 - every delta is computed on the *credited* cost max(``cost``, ``flown_cost``)
@@ -28,13 +29,13 @@ For a :class:`~mintex.trajectory.Trajectory` it computes
   leaves the workspace box (0 inside). The workspace is a constraint of the
   problem: a path that cuts outside it can look cheaper than the true optimum.
 
-``feasible`` is ``terminal_miss <= miss_tol`` and ``workspace_excursion <= miss_tol``;
+``feasible`` is ``terminal_miss <= miss_tol`` and ``workspace_excursion <= miss_tol``, with
+``miss_tol`` relative to the problem's scale: by default :func:`miss_tolerance`, the
+workspace's longer side / 600 (0.05 m on the paper's 30 m workspace), recorded in metres as
+``Evaluation.miss_tol``;
 :func:`relative_gaps` turns the
 credited costs of several solvers on one problem into delta = (J - J_best) / J_best.
-Measured reasons for both halves of the max: Gekko's 61-node path with NODES = 3
-scores ~1.7e-4 *below* the certified optimum on its own points (its replay misses by
-~1.5 mm), and collocation's N = 100 replay along a wall flew 2.5e-4 below its own
-cost with a 3 mm excursion; as J_best either would shift every other solver's delta.
+The measured cases behind both halves of the max: docs/evaluator.md.
 """
 
 from __future__ import annotations
@@ -46,14 +47,27 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline, make_interp_spline
 
 from mintex import threat
-from mintex.pmp import analytic_costate
+from mintex.pmp import (
+    analytic_costate,
+    box_excursion,
+    costate_rate,
+    hamiltonian_rate,
+    interval_rule,
+    segment_exposure,
+    velocity,
+)
 from mintex.problem import Problem
-from mintex.residuals import LOSS_NAMES, residual_terms
+from mintex.residuals import LOSS_NAMES, hamiltonian, residual_terms
+from mintex.scaling import length_scale, units
 from mintex.trajectory import SolverOutput, Trajectory
 
 N_RESIDUAL_POINTS = 512  # the paper's collocation count
-MISS_TOL = 0.05  # metres: a replayed path ending farther than this from the goal is infeasible
-_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(5)
+# A replayed path ending farther than side / MISS_TOL_DIVISOR from the goal (or leaving the box by more)
+# is infeasible: 0.05 m on the paper's 30 m workspace, the same fraction on any other.
+MISS_TOL_DIVISOR = 600
+# rtol of the replay and of the co-state recovery (DOP853), and their atol in the paper's units: scaled by the
+# problem's power-of-two units (mintex.scaling.units), so exactly this on the paper's problems.
+ODE_TOL = 1e-10
 
 
 @dataclass
@@ -68,6 +82,7 @@ class Evaluation:
     tf: float = float("nan")
     workspace_excursion: float = float("nan")
     feasible: bool = False
+    miss_tol: float = float("nan")  # metres: the tolerance ``feasible`` was decided with
     residuals: dict = field(default_factory=lambda: {k: float("nan") for k in LOSS_NAMES})
     costate_source: str = ""  # "solver" or "recovered"
 
@@ -94,9 +109,7 @@ def running_cost(problem: Problem, x1, x2, t):
 def trajectory_cost(problem: Problem, traj: Trajectory) -> float:
     """J on the cubic-spline interpolant of the trajectory, Gauss-Legendre per interval."""
     xs = _spline(traj.t, traj.x)
-    a, b = traj.t[:-1, None], traj.t[1:, None]
-    tq = (0.5 * (b - a) * _GL_NODES[None, :] + 0.5 * (a + b)).ravel()
-    wq = (0.5 * (b - a) * _GL_WEIGHTS[None, :]).ravel()
+    tq, wq = (q.ravel() for q in interval_rule(traj.t[:-1], traj.t[1:]))
     xq = xs(tq)
     return float(np.sum(wq * running_cost(problem, xq[:, 0], xq[:, 1], tq)))
 
@@ -105,6 +118,12 @@ def paper_cost(problem: Problem, traj: Trajectory) -> float:
     """The paper's right Riemann sum on the solver's own points."""
     c = running_cost(problem, traj.x[1:, 0], traj.x[1:, 1], traj.t[1:])
     return float(np.sum(np.diff(traj.t) * c))
+
+
+def _state_units(problem: Problem) -> np.ndarray:
+    """The replay state (x1, x2, J)'s units relative to the paper's."""
+    u = units(problem)
+    return np.array([u.length, u.length, u.cost])
 
 
 def replay(problem: Problem, traj: Trajectory, dense: int = 0):
@@ -117,10 +136,10 @@ def replay(problem: Problem, traj: Trajectory, dense: int = 0):
 
     def rhs(t, y):
         h = psi(t)
-        return [v * np.cos(h), v * np.sin(h), running_cost(problem, y[0], y[1], t)]
+        return [*velocity(v, h), running_cost(problem, y[0], y[1], t)]
 
     sol = solve_ivp(rhs, (0.0, tf), [*problem.start, 0.0], method="DOP853",
-                    rtol=1e-10, atol=1e-10, dense_output=dense > 0)
+                    rtol=ODE_TOL, atol=ODE_TOL * _state_units(problem), dense_output=dense > 0)
     if not sol.success:
         return float("nan"), float("nan"), None
     end = sol.y[:, -1]
@@ -134,23 +153,12 @@ def replay(problem: Problem, traj: Trajectory, dense: int = 0):
 
 def completion_cost(problem: Problem, end, t_end: float) -> float:
     """J of the straight flight at speed v from ``end`` (reached at time ``t_end``) to the goal."""
-    end = np.asarray(end, dtype=float)
-    d = float(np.hypot(*(problem.xf - end)))
-    if d == 0.0:
-        return 0.0
-    dur = d / problem.speed
-    s = 0.5 * (_GL_NODES + 1.0)  # fractions of the segment
-    pts = end[None, :] + s[:, None] * (problem.xf - end)[None, :]
-    c = running_cost(problem, pts[:, 0], pts[:, 1], t_end + s * dur)
-    return float(0.5 * dur * np.sum(_GL_WEIGHTS * c))
+    return float(segment_exposure(problem, end, problem.xf, t_end))
 
 
 def workspace_excursion(problem: Problem, points: np.ndarray) -> float:
     """Largest distance of the (k, 2) points outside the workspace box (0 when all are inside)."""
-    (a, b), (c, d) = problem.workspace
-    dx = np.maximum(0.0, np.maximum(a - points[:, 0], points[:, 0] - b))
-    dy = np.maximum(0.0, np.maximum(c - points[:, 1], points[:, 1] - d))
-    return float(np.max(np.hypot(dx, dy))) if points.size else 0.0
+    return float(box_excursion(problem.workspace, points[:, 0], points[:, 1])) if points.size else 0.0
 
 
 def wall_clearance(workspace, points: np.ndarray) -> float:
@@ -179,9 +187,10 @@ def recover_costates(problem: Problem, traj: Trajectory, t: np.ndarray) -> np.nd
     def rhs(s, p):
         x = xs(s)
         g1, g2 = threat.gradient(f, x[0], x[1], s)
-        return [-g1, -g2]
+        return list(costate_rate(g1, g2))
 
-    sol = solve_ivp(rhs, (tf, 0.0), pf, method="DOP853", rtol=1e-10, atol=1e-10,
+    u = units(problem)
+    sol = solve_ivp(rhs, (tf, 0.0), pf, method="DOP853", rtol=ODE_TOL, atol=ODE_TOL * u.cost / u.length,
                     t_eval=t[::-1], dense_output=False)
     if not sol.success or sol.y.shape[1] != t.size:
         return np.full((t.size, 2), np.nan)
@@ -207,10 +216,9 @@ def residuals(problem: Problem, traj: Trajectory, n: int = N_RESIDUAL_POINTS):
     c = threat.value(f, x[:, 0], x[:, 1], t)
     c1, c2 = threat.gradient(f, x[:, 0], x[:, 1], t)
     ct = threat.time_derivative(f, x[:, 0], x[:, 1], t)
-    u, du = np.column_stack([np.cos(psi), np.sin(psi)]), np.column_stack([-np.sin(psi), np.cos(psi)])
     # dH/dtau by the chain rule on the interpolants (exact for the interpolated trajectory).
-    dH = c1 * dx[:, 0] + c2 * dx[:, 1] + tf * ct + v * (
-        (dp * u).sum(1) + (p * du).sum(1) * dpsi)
+    dH = hamiltonian_rate(speed=v, tf=tf, c1=c1, c2=c2, ct=ct, dx1=dx[:, 0], dx2=dx[:, 1], p1=p[:, 0],
+                          p2=p[:, 1], dp1=dp[:, 0], dp2=dp[:, 1], dpsi=dpsi, u1=np.cos(psi), u2=np.sin(psi))
     terms = residual_terms(
         lam=problem.lam, speed=v, time_varying=f.time_varying, tau=tau, tf=tf,
         x1=x[:, 0], x2=x[:, 1], psi=psi, p1=p[:, 0], p2=p[:, 1], dx1=dx[:, 0], dx2=dx[:, 1],
@@ -222,9 +230,17 @@ def residuals(problem: Problem, traj: Trajectory, n: int = N_RESIDUAL_POINTS):
     return {k: float(terms[k]) for k in LOSS_NAMES}, source
 
 
-def evaluate(problem: Problem, traj: Trajectory | None, miss_tol: float = MISS_TOL) -> Evaluation:
-    """Score one trajectory; an unusable one gives NaNs and ``feasible = False``."""
-    ev = Evaluation()
+def miss_tolerance(workspace) -> float:
+    """The default feasibility tolerance [m]: the workspace's longer side / MISS_TOL_DIVISOR
+    (exactly 0.05 for the paper's [-15, 15]^2)."""
+    return length_scale(workspace) / MISS_TOL_DIVISOR
+
+
+def evaluate(problem: Problem, traj: Trajectory | None, miss_tol: float | None = None) -> Evaluation:
+    """Score one trajectory; an unusable one gives NaNs and ``feasible = False``.  ``miss_tol``
+    [m] bounds the replay's terminal miss and the workspace excursion (default :func:`miss_tolerance`)."""
+    ev = Evaluation(miss_tol=miss_tolerance(problem.workspace) if miss_tol is None else float(miss_tol))
+    miss_tol = ev.miss_tol
     if traj is None or traj.check() is not None:
         return ev
     ev.tf = traj.tf
@@ -242,12 +258,27 @@ def evaluate(problem: Problem, traj: Trajectory | None, miss_tol: float = MISS_T
     return ev
 
 
-def score(problem: Problem, output: SolverOutput, miss_tol: float = MISS_TOL) -> Evaluation:
+def score(problem: Problem, output: SolverOutput, miss_tol: float | None = None) -> Evaluation:
     """Evaluate a solver's output; a failed solve is never feasible."""
     ev = evaluate(problem, output.trajectory, miss_tol)
     if output.status != "ok":
         ev.feasible = False
     return ev
+
+
+def score_checkpoints(problem: Problem, output: SolverOutput, miss_tol: float | None = None) -> list[dict]:
+    """Score a solver's intermediate answers (``output.checkpoints``) with :func:`evaluate`, then its
+    final answer as the last one (label "final", at ``info["cpu_s"]``, scored by :func:`score`).
+    Each: {label, cpu_s, cost, flown_cost, terminal_miss, feasible}; empty when it has no answer."""
+    def record(label, cpu_s, ev):
+        return {"label": label, "cpu_s": None if cpu_s is None else float(cpu_s), "cost": ev.cost,
+                "flown_cost": ev.flown_cost, "terminal_miss": ev.terminal_miss, "feasible": ev.feasible}
+
+    out = [record(c.label, c.cpu_s, evaluate(problem, c.trajectory, miss_tol))
+           for c in getattr(output, "checkpoints", None) or []]
+    if output.trajectory is not None:
+        out.append(record("final", (output.info or {}).get("cpu_s"), score(problem, output, miss_tol)))
+    return out
 
 
 def credited_cost(cost, flown_cost):
@@ -279,7 +310,7 @@ def trajectory_table(problem: Problem, traj: Trajectory) -> dict[str, np.ndarray
     return {
         "time": traj.t, "tau": traj.t / traj.tf, "x1": traj.x[:, 0], "x2": traj.x[:, 1], "psi": psi,
         "p1": p[:, 0], "p2": p[:, 1],
-        "hamiltonian": problem.lam + c + v * (p[:, 0] * np.cos(psi) + p[:, 1] * np.sin(psi)),
+        "hamiltonian": hamiltonian(problem.lam, v, c, p[:, 0], p[:, 1], psi),
         "control_constraint": v * (-p[:, 0] * np.sin(psi) + p[:, 1] * np.cos(psi)),
         "threat": c,
         "x0": np.full(n, problem.start[0]), "y0": np.full(n, problem.start[1]),

@@ -1,7 +1,7 @@
 """Named threat fields and the paper's problem settings.
 
 Presets usable wherever a field is expected (``"field": "<name>"`` in a problem
-file, ``--field <name>`` on the command line):
+file, ``--field <name>`` on the command line; :mod:`mintex.loader` resolves the name):
 
 - ``paper-static`` / ``paper-time-varying``: the 11-peak field published by the
   seed paper's authors (``mintex/data/paper_field.json``), Lambda_i =

@@ -2,11 +2,17 @@
 
 A problem is a workspace box, a constant speed v, the running-cost constant lam
 (lambda), a threat field made of Gaussian radial basis functions, and a start and
-goal.  It is read from and written to JSON in exactly one form (see README "File
-format"); every malformed input raises :class:`ProblemError` whose message names
-the offending key, e.g. ``field.rbf[2].Lambda``.
+goal.  It is built from and written to a JSON object in exactly one form (see README
+"File format"); every malformed value raises :class:`ProblemError` whose message names
+the offending key, e.g. ``field.rbf[2].Lambda``.  Files, text and field presets are
+read by :mod:`mintex.loader`.
 
-    >>> from mintex.problem import load_problem
+Limits, so that nothing the physics forms overflows: every number and every scale
+derived from them (the largest threat, its gradient and rate, the time and cost of
+crossing the workspace) is at most :data:`MAX_MAGNITUDE` in magnitude, and a field
+has at most :data:`MAX_PEAKS` peaks (solver memory and time grow with the peak count).
+
+    >>> from mintex.loader import load_problem
     >>> prob = load_problem("problem.json")
     >>> prob.field.threat(prob.start, 0.0)
 """
@@ -18,14 +24,21 @@ import json
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from mintex import threat
+
 FIELD_KINDS = ("static", "time_varying")
 # Peak-amplitude multiplier range of the time-varying form (a0/2)(1.5 + cos(a0 t)) / a0.
 TV_AMPLITUDE_RANGE = (0.25, 1.25)
+# Largest magnitude of any number, and of any scale derived from them: products of two such
+# scales (as solvers and residuals form) stay far below the float range (1.8e308).
+MAX_MAGNITUDE = 1e100
+# Most peaks in a field. Measured on the paper problem (one solve, 2 busy cores): 100 peaks take
+# collocation 32 s / 0.55 GB and reference 82 s / 1.8 GB; 1000 peaks take collocation over 300 s / 4.5 GB.
+MAX_PEAKS = 100
 
 
 class ProblemError(ValueError):
@@ -33,16 +46,31 @@ class ProblemError(ValueError):
 
 
 def _fmt(value: Any) -> str:
-    text = json.dumps(value) if not isinstance(value, np.ndarray) else json.dumps(value.tolist())
+    """A short one-line rendering of a (JSON) value for an error message."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 10**100:
+        return f"{'-' if value < 0 else ''}~1e+{int(math.log10(abs(value)))}"
+    try:
+        text = json.dumps(value.tolist() if isinstance(value, np.ndarray) else value)
+    except (TypeError, ValueError, RecursionError):  # not JSON, an int too long to print, too deep
+        text = f"<{type(value).__name__}>"
     return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _name(key: str) -> str:
+    """A JSON object key as it appears in a key path (quoted unless a plain short name)."""
+    return key if key.isidentifier() and len(key) <= 40 else _fmt(key)
 
 
 def _number(value: Any, key: str, *, positive: bool = False, nonneg: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ProblemError(f"{key} = {_fmt(value)}: expected a number")
+    if isinstance(value, int) and abs(value) > MAX_MAGNITUDE:  # also those too large for a float
+        raise ProblemError(f"{key} = {_fmt(value)}: magnitude must be <= {MAX_MAGNITUDE:g}")
     value = float(value)
     if not math.isfinite(value):
         raise ProblemError(f"{key} = {value}: must be finite")
+    if abs(value) > MAX_MAGNITUDE:
+        raise ProblemError(f"{key} = {value:g}: magnitude must be <= {MAX_MAGNITUDE:g}")
     if positive and value <= 0:
         raise ProblemError(f"{key} = {value}: must be > 0")
     if nonneg and value < 0:
@@ -63,7 +91,7 @@ def _keys(obj: Any, key: str, required: set[str], optional: set[str] = frozenset
     for k in sorted(required - obj.keys()):
         raise ProblemError(f"{prefix}{k}: missing key")
     for k in sorted(obj.keys() - required - optional):
-        raise ProblemError(f"{prefix}{k}: unknown key")
+        raise ProblemError(f"{prefix}{_name(k)}: unknown key")
 
 
 @dataclass(frozen=True)
@@ -127,20 +155,14 @@ class Field:
         return self.base + sum(min(0.0, self.scale * r.a0) * amp for r in self.rbf)
 
     def threat(self, x, t=0.0):
-        from mintex import threat
-
         return threat.value(self, np.asarray(x, float)[..., 0], np.asarray(x, float)[..., 1], t)
 
     def gradient(self, x, t=0.0):
-        from mintex import threat
-
         x = np.asarray(x, float)
         g1, g2 = threat.gradient(self, x[..., 0], x[..., 1], t)
         return np.stack(np.broadcast_arrays(g1, g2), axis=-1)
 
     def dt(self, x, t=0.0):
-        from mintex import threat
-
         x = np.asarray(x, float)
         return threat.time_derivative(self, x[..., 0], x[..., 1], t)
 
@@ -150,16 +172,15 @@ class Field:
 
     @staticmethod
     def from_json(obj: Any, key: str = "field") -> Field:
-        if isinstance(obj, str):
-            from mintex.presets import field_preset
-
-            return field_preset(obj, key)
+        """The field of a JSON object (a preset name is resolved by :mod:`mintex.loader`)."""
         _keys(obj, key, {"kind", "rbf"}, {"base", "scale"})
         kind = obj["kind"]
         if kind not in FIELD_KINDS:
             raise ProblemError(f"{key}.kind = {_fmt(kind)}: must be one of {', '.join(FIELD_KINDS)}")
         if not isinstance(obj["rbf"], list):
             raise ProblemError(f"{key}.rbf = {_fmt(obj['rbf'])}: expected a list of peaks")
+        if len(obj["rbf"]) > MAX_PEAKS:
+            raise ProblemError(f"{key}.rbf: {len(obj['rbf'])} peaks; at most {MAX_PEAKS} are supported")
         rbf = tuple(RBF.from_json(r, f"{key}.rbf[{i}]") for i, r in enumerate(obj["rbf"]))
         base = _number(obj.get("base", 1.0), f"{key}.base")
         scale = _number(obj.get("scale", 5.0), f"{key}.scale")
@@ -194,6 +215,32 @@ class Problem:
                     raise ProblemError(f"{name} = {list(pt)}: outside the workspace {list(self.workspace)}")
         if np.hypot(self.goal[0] - self.start[0], self.goal[1] - self.start[1]) < 1e-9:
             raise ProblemError(f"goal = {list(self.goal)}: equals start")
+        self._check_scales()
+
+    def _check_scales(self) -> None:
+        """ProblemError unless every scale the physics forms is at most MAX_MAGNITUDE (so none overflows)."""
+        f = self.field
+        amp = TV_AMPLITUDE_RANGE[1] if f.time_varying else 1.0
+        weights = [abs(f.scale * r.a0) * amp for r in f.rbf]  # largest |scale * w_i(t)|
+        c_max = abs(f.base) + sum(weights)
+        diagonal = math.hypot(*(hi - lo for lo, hi in self.workspace))
+        crossing = diagonal / self.speed if self.speed > 0 else math.inf
+        scales = [
+            ("workspace", "its diagonal", diagonal),
+            ("field", "the threat, |base| + sum |scale*a0|,", c_max),
+            # |grad exp(-q/2)| <= sqrt(largest eigenvalue of Lambda) <= sqrt(trace Lambda)
+            ("field", "the threat gradient", sum(w * math.sqrt(abs(r.Lambda[0][0]) + abs(r.Lambda[1][1]))
+                                                 for w, r in zip(weights, f.rbf))),
+            ("field", "the threat rate dc/dt", sum(w * abs(r.a0) for w, r in zip(weights, f.rbf))
+             if f.time_varying else 0.0),
+            ("speed", "the time to cross the workspace diagonal", crossing),
+            ("speed", "the cost to cross the workspace diagonal, (lam + max c) * diagonal / speed,",
+             (self.lam + c_max) * crossing),
+        ]
+        for key, what, value in scales:
+            if not value <= MAX_MAGNITUDE:  # also catches inf and nan
+                shown = f"{key} = {getattr(self, key):g}: " if key == "speed" else f"{key}: "
+                raise ProblemError(f"{shown}{what} reaches {value:.3g}, above the limit {MAX_MAGNITUDE:g}")
 
     # -- convenience ---------------------------------------------------------------
     @property
@@ -222,6 +269,7 @@ class Problem:
 
     @staticmethod
     def from_json(obj: Any) -> Problem:
+        """The problem of a JSON object whose field is an object (:mod:`mintex.loader` resolves presets)."""
         _keys(obj, "", {"workspace", "speed", "lam", "field", "start", "goal"})
         workspace = parse_workspace(obj["workspace"])
         speed = _number(obj["speed"], "speed", positive=True)
@@ -240,20 +288,3 @@ def parse_workspace(ws: Any, key: str = "workspace") -> tuple[tuple[float, float
             raise ProblemError(f"{key}[{i}] = {list(box[i])}: min must be < max")
     return box  # type: ignore[return-value]
 
-
-def loads_problem(text: str, source: str = "problem") -> Problem:
-    try:
-        obj = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ProblemError(f"{source}: malformed JSON ({exc.msg} at line {exc.lineno} "
-                           f"column {exc.colno})") from None
-    return Problem.from_json(obj)
-
-
-def load_problem(path: str | Path) -> Problem:
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ProblemError(f"{path}: cannot read ({exc.strerror})") from None
-    return loads_problem(text, str(path))

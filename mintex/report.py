@@ -9,13 +9,15 @@ Writes ``reports/NAME/`` (or DIR):
 - ``table2_static`` or ``table3_time_varying``: mean and sigma of the unweighted L1-L9 and of
   delta (the paper's definition, ``delta_paper``) per solver over its ``ok`` rows, beside the
   paper's published values (Tables II/III); ``..._interior``: the same over the trials whose
-  best path stays ``WALL_CLEARANCE`` inside the box (on the others the optimum rides a wall and
+  best path stays :func:`wall_margin` inside the box (on the others the optimum rides a wall and
   the unconstrained co-state equations L5, L6 cannot hold);
 - ``table_solvers``: success rate, median/p90 wall time, median CPU time, delta mean/median/max,
   miss distance, build/training time and, for conditioned solvers (pinn-x0/-pair, nn-x0/-pair),
   the break-even query count;
 - figures (PNG + PDF): per-trial panels (Figs. 1-2), all solvers' paths for one trial,
   a multi-path figure (Fig. 3), box plots of delta and of wall time;
+- when the run has ``checkpoints.jsonl``: ``table_time_to_delta`` and ``fig_work_precision``
+  (accuracy against time, :mod:`mintex.work_precision`);
 - ``index.md``: every table and figure with one line on what it shows.
 
 Tables are CSV (plain units) and LaTeX (booktabs; losses x 1e-3 as in the paper).
@@ -31,149 +33,27 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from mintex import profiles, work_precision
 from mintex.cli import ArgumentParser, UsageError, run_main
-from mintex.evaluate import wall_clearance
-from mintex.presets import paper_results
 from mintex.residuals import LOSS_NAMES
 from mintex.runstore import RunStore
-
-WALL_CLEARANCE = 0.05  # m: a best path closer than this to the box edge "rides a wall" (interior tables)
-# Trained once, answer many pairs: break-even applies (pinn-*: PMP-trained; nn-*: fitted to fast-marching paths).
-CONDITIONED = ("pinn-x0", "pinn-pair", "nn-x0", "nn-pair")
-# Whose paths the multi-path figure (the paper's Fig. 3, a PINN's) shows: the first present; PINNs first.
-MULTIPATH_ORDER = ("pinn-pair", "pinn-x0", "pinn", "nn-pair", "nn-x0", "reference", "collocation",
-                   "shooting-scipy", "shooting-gekko")
-
-
-# ---------------------------------------------------------------------------------------
-# Statistics from the rows
-# ---------------------------------------------------------------------------------------
-def finite(values) -> np.ndarray:
-    a = np.asarray([np.nan if v is None else v for v in values], dtype=float)
-    return a[np.isfinite(a)]
-
-
-def _stat(values, fn) -> float:
-    a = finite(values)
-    return float(fn(a)) if a.size else float("nan")
-
-
-def mean(values) -> float:
-    return _stat(values, np.mean)
-
-
-def std(values) -> float:
-    return _stat(values, np.std)
-
-
-def median(values) -> float:
-    return _stat(values, np.median)
-
-
-def p90(values) -> float:
-    return _stat(values, lambda a: np.percentile(a, 90))
-
-
-def amax(values) -> float:
-    return _stat(values, np.max)
-
-
-def rows_frame(rows: list[dict]) -> pd.DataFrame:
-    flat = []
-    for r in rows:
-        r = dict(r)
-        for key in ("start", "goal"):
-            v = r.pop(key, None) or [None, None]
-            r[f"{key}_x1"], r[f"{key}_x2"] = v[0], v[1]
-        flat.append(r)
-    return pd.DataFrame(flat)
-
-
-def loss_weight_table() -> pd.DataFrame:
-    w = paper_results()["loss_weights"]
-    return pd.DataFrame([{"field": label, **{f"w_{k}": w[kind][k] for k in LOSS_NAMES}}
-                         for label, kind in (("Static", "static"), ("Time-varying", "time_varying"))])
-
-
-def residual_table(rows: list[dict], solvers: list[str], kind: str) -> pd.DataFrame:
-    """Rows L1..L9 and delta; columns the paper's mean/std, then each solver's mean/std (ok rows)."""
-    paper = paper_results()["static_table" if kind == "static" else "time_varying_table"]
-    out = []
-    for metric in (*LOSS_NAMES, "delta"):
-        key = "delta_paper" if metric == "delta" else metric
-        rec = {"metric": metric, "paper_mean": paper["mean"].get(metric), "paper_std": paper["std"].get(metric)}
-        for s in solvers:
-            vals = [r[key] for r in rows if r["solver"] == s and r["status"] == "ok"]
-            rec[f"{s}_mean"], rec[f"{s}_std"] = mean(vals), std(vals)
-        out.append(rec)
-    return pd.DataFrame(out)
-
-
-def interior_trials(store: RunStore, rows: list[dict], clearance: float | None = None) -> list[int]:
-    """Trials whose best path (the stored trajectory of a feasible row with delta = 0) stays at least
-    ``clearance`` metres inside the workspace box.  On the others the optimum rides a wall, where the
-    *unconstrained* co-state equations (L5, L6) do not hold for any correct solver."""
-    clearance = WALL_CLEARANCE if clearance is None else clearance
-    workspace = store.problem().workspace
-    out = []
-    for t in sorted({r["trial"] for r in rows}):
-        best = [r for r in rows if r["trial"] == t and r.get("feasible") and r.get("delta") == 0.0]
-        traj = store.load_trajectory(t, best[0]["solver"]) if best else None
-        if traj is not None and wall_clearance(workspace, traj.x) >= clearance:
-            out.append(t)
-    return out
-
-
-def solver_table(rows: list[dict], solvers: list[str]) -> pd.DataFrame:
-    out = []
-    for s in solvers:
-        mine = [r for r in rows if r["solver"] == s]
-        ok = [r for r in mine if r["status"] == "ok"]
-        good = [r for r in ok if r["feasible"]]
-        n = len(mine)
-        out.append({
-            "solver": s, "trials": n, "ok": len(ok), "feasible": len(good),
-            "success_rate": len(good) / n if n else float("nan"),
-            "timeouts": sum(r["status"] == "timeout" for r in mine),
-            "skipped": sum(bool(r.get("skipped")) for r in mine),
-            "wall_median_s": median(r["wall_time_s"] for r in ok),
-            # the solver's own CPU seconds per solve (rows of older runs have no cpu_s: NaN)
-            "cpu_median_s": median(r.get("cpu_s") for r in ok),
-            "wall_p90_s": p90(r["wall_time_s"] for r in ok),
-            "delta_mean": mean(r["delta"] for r in ok), "delta_median": median(r["delta"] for r in ok),
-            "delta_max": amax(r["delta"] for r in ok),
-            "delta_paper_mean": mean(r["delta_paper"] for r in ok),
-            "miss_median_m": median(r["terminal_miss"] for r in ok),
-            "miss_max_m": amax(r["terminal_miss"] for r in ok),
-            "build_time_s": median(r["build_time_s"] for r in mine),
-            "parallel": any(bool(r.get("parallel")) for r in mine),
-        })
-    df = pd.DataFrame(out)
-    df["break_even_queries"], df["break_even_vs"] = float("nan"), None
-    by = {r["solver"]: r for r in out}
-    for i, s in enumerate(solvers):
-        if s not in CONDITIONED:
-            continue
-        base = break_even_baseline(out)
-        if base is None:
-            continue
-        gain = by[base]["wall_median_s"] - by[s]["wall_median_s"]
-        build = by[s]["build_time_s"]
-        df.loc[i, "break_even_vs"] = base
-        df.loc[i, "break_even_queries"] = build / gain if gain > 0 and np.isfinite(build) else float("inf")
-    return df
-
-
-def break_even_baseline(stats: list[dict]) -> str | None:
-    """The per-pair solver a conditioned solver (any of :data:`CONDITIONED`: ``pinn-x0``, ``pinn-pair``,
-    ``nn-x0``, ``nn-pair``) is compared with: ``pinn`` (retrained per pair) when it solved some
-    pair feasibly, else the fastest per-pair solver that did."""
-    per_pair = [r for r in stats if r["solver"] not in CONDITIONED and r["feasible"] > 0
-                and np.isfinite(r["wall_median_s"])]
-    for r in per_pair:
-        if r["solver"] == "pinn":
-            return "pinn"
-    return min(per_pair, key=lambda r: r["wall_median_s"])["solver"] if per_pair else None
+from mintex.solvers import attribute
+from mintex.tables import (  # noqa: F401 - the tables' names stay importable from mintex.report
+    amax,
+    break_even_baseline,
+    finite,
+    interior_trials,
+    loss_weight_table,
+    mean,
+    median,
+    p90,
+    repeat_columns,
+    residual_table,
+    rows_frame,
+    solver_table,
+    std,
+    wall_margin,
+)
 
 
 # ---------------------------------------------------------------------------------------
@@ -261,7 +141,7 @@ def make_figures(store: RunStore, rows: list[dict], solvers: list[str], out: Pat
             name = figures.overlay(prob, trajs, out / f"fig_paths_trial{trial}",
                                    title=f"trial {trial}: all solvers")[0]
             made.append((name, f"All solvers' paths for trial {trial} over the threat field."))
-    by_solver = [s for s in MULTIPATH_ORDER if s in solvers] + [s for s in solvers if s not in MULTIPATH_ORDER]
+    by_solver = sorted(solvers, key=lambda s: attribute(s, "plot_rank", 100))  # stable: run order breaks ties
     for s in by_solver:
         ok_trials = [r["trial"] for r in rows if r["solver"] == s and r["status"] == "ok"]
         trajs = {t: tr for t in ok_trials[:3] if (tr := store.load_trajectory(t, s)) is not None}
@@ -279,6 +159,12 @@ def make_figures(store: RunStore, rows: list[dict], solvers: list[str], out: Pat
     name = figures.boxplots(walls, out / "fig_box_wall", "wall time per solve [s]",
                             "solve wall time (ok rows; build excluded)", log=True)[0]
     made.append((name, "Box plot per solver of the solve wall time (log scale; one-time build excluded)."))
+    name = profiles.profile_figure(rows, solvers, out / "fig_performance_profile")[0]
+    made.append((name, "Dolan-More performance profiles over pairs x repeats: CPU time (solved = feasible with "
+                       f"delta <= {profiles.SOLVED_DELTA:g}) and cost ratio 1 + delta; failures are unsolved."))
+    if store.checkpoints_path.exists():
+        name = work_precision.figure(rows, store.checkpoints(), solvers, out / "fig_work_precision")[0]
+        made.append((name, work_precision.FIGURE_NOTE))
     return made
 
 
@@ -335,20 +221,31 @@ def make_report(run, out=None, figures: bool = True) -> Path:
         ires = residual_table([r for r in rows if r["trial"] in inner], solvers, kind)
         tables.append((write_table(out, f"{stem}_interior", ires, to_latex(
             ires, f"As {label}, over the {len(inner)} trials whose best path stays at least "
-                  f"{WALL_CLEARANCE:g} m inside the workspace (on the others it rides a wall).",
+                  f"{wall_margin(problem.workspace):g} m inside the workspace (on the others it rides a wall).",
             f"tab:{stem}-interior",
             scale_rows=set(LOSS_NAMES), scale=1e3, headers=heads)),
             f"The same over the {len(inner)} of {len({r['trial'] for r in rows})} trials whose best path stays "
-            f"at least {WALL_CLEARANCE:g} m inside the box. On the other trials the optimum rides a wall of the "
-            "workspace, where the unconstrained co-state equations (L5, L6) do not hold for any correct "
-            "solver, so their residuals say nothing about a solver's accuracy.", ires))
-    comp = solver_table(rows, solvers)
+            f"at least {wall_margin(problem.workspace):g} m inside the box. On the other trials the optimum "
+            "rides a wall of the workspace, where the unconstrained co-state equations (L5, L6) do not hold "
+            "for any correct solver, so their residuals say nothing about a solver's accuracy.", ires))
+    comp = solver_table(rows, solvers, float(config.get("timeout") or 300.0))
     tables.append((write_table(out, "table_solvers", comp, to_latex(
         comp, f"Solver comparison on {len({r['trial'] for r in rows})} trials ({kind.replace('_', '-')} field).",
         "tab:solvers")),
         "Per solver: success rate (ok and feasible), timeouts, median/p90 solve wall time, median "
         "solve CPU time (the solver's own, less sensitive to machine load; -- in runs that predate it), delta "
-        "mean/median/max, terminal miss, build/training time, break-even queries for conditioned solvers.", comp))
+        "mean/median/max, terminal miss, build/training time, break-even queries for conditioned solvers; "
+        "bootstrap 95 % intervals (over pairs x repeats) of the median and mean delta and the median CPU time; "
+        f"solved_rate (feasible, delta <= {profiles.SOLVED_DELTA:g}; failures and timeouts count) and "
+        f"cpu_sgm_s, the shifted geometric mean of CPU seconds (shift {profiles.SGM_SHIFT:g} s, unsolved "
+        "counted at the timeout); with --repeats, trials counts pairs x repeats, repeats the solves per pair "
+        "(1 for a deterministic solver) and delta_spread_median the median over pairs of the max - min "
+        "delta across its seeds.", comp))
+    if store.checkpoints_path.exists():  # accuracy against time (mintex.work_precision)
+        ttd = work_precision.table(rows, store.checkpoints(), solvers)
+        tables.append((write_table(out, "table_time_to_delta", ttd, to_latex(
+            ttd, "CPU seconds to a feasible answer within delta of the best, and the fraction of runs that "
+                 "get there.", "tab:time-to-delta")), work_precision.TABLE_NOTE, ttd))
     figs = make_figures(store, rows, solvers, out) if figures else []
     write_index(out, store, config, rows, tables, figs)
     return out

@@ -7,96 +7,48 @@ Layout of ``runs/NAME/`` (every file written atomically or appended line by line
     pairs.json           the endpoint pairs, [[start, goal], ...], written before any solve
     environment.json     package versions and the machine (CPU/GPU)
     solvers.json         per solver: module, description, resolved config and versions
-    pending.jsonl        journal: one row per finished (trial, solver), appended + fsync'd
-    results.jsonl        one flat row per (trial, solver) with delta/delta_paper; a trial's
-                         rows are appended together, in one write, once all its solvers finished
-    trajectories/trial_0003/<solver>.npz   t, x, psi (and p when the solver has co-states)
+    pending.jsonl        journal: one row per finished (trial, solver, repeat), appended + fsync'd,
+                         with the solve's checkpoint records in the same line
+    results.jsonl        one flat row per (trial, solver, repeat) with delta/delta_paper; a trial's
+                         rows are appended together, in one write, once all its solves finished
+    checkpoints.jsonl    intermediate answers of the solves that give them (mintex.rows.CHECKPOINT_KEYS),
+                         a trial's records appended in one write just before its rows
+    trajectories/trial_0003/<solver>.npz   t, x, psi (and p when the solver has co-states); repeat
+                         r >= 1 of a solver in <solver>.repeat<r>.npz
 
 Crash safety: rows are written with a single ``write`` of whole lines followed by
 ``fsync``.  :meth:`RunStore.load` repairs what a crash can leave (a partial last line,
 a trial whose rows were cut short) so a resumed run neither duplicates nor loses rows:
 complete trials come from ``results.jsonl``; finished solves of incomplete trials come
-from ``pending.jsonl``; everything else is run again.  When a run completes,
-``results.jsonl`` is rewritten sorted by (trial, solver) and the journal is removed.
+from ``pending.jsonl``; everything else is run again.  ``checkpoints.jsonl`` keeps only the
+records of complete trials (the others are written again with their trial's rows), so a resumed
+run never duplicates them.  When a run completes, ``results.jsonl`` is rewritten sorted by (trial,
+solver, repeat) and the journal is removed.  This module only reads and writes; the rows are
+built by :mod:`mintex.rows`.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import os
 from pathlib import Path
 
 import numpy as np
 
-from mintex.evaluate import credited_cost
+# The row schema lives in mintex.rows; re-exported for the readers of run folders.
 from mintex.io import atomic_write_json, atomic_write_text
-from mintex.residuals import LOSS_NAMES
+from mintex.rows import ROW_KEYS, TIMING_KEYS, add_deltas, clean, strip_timings  # noqa: F401
 
-# Keys of every row, in order (the CSV export flattens start/goal into start_x1 ...).
-ROW_KEYS = ("trial", "solver", "status", "message", "skipped", "cost", "cost_paper", "replay_cost",
-            "flown_cost", "terminal_miss", "workspace_excursion", "tf", "feasible", "delta", "delta_paper",
-            "delta_paper_vs",
-            *LOSS_NAMES,
-            "costate_source", "wall_time_s", "cpu_s", "build_time_s", "iterations", "seed", "preset",
-            "start", "goal", "parallel")
-# Keys that vary from run to run with the machine and its load, not with the solve (excluded
-# when comparing runs).  Rows written before cpu_s existed lack it; readers use row.get("cpu_s").
-TIMING_KEYS = ("wall_time_s", "cpu_s", "build_time_s", "parallel")
-# Whose right-Riemann cost is the paper's "analytic" cost for delta_paper (first present wins).
-DELTA_PAPER_BASELINES = ("reference", "shooting-gekko", "shooting-scipy", "collocation")
+CHECKPOINTS_FIELD = "checkpoints"  # a journal row's checkpoint records (never in results.jsonl)
 
 
-def clean(obj):
-    """JSON-safe copy: NaN/inf become null, numpy scalars become Python numbers."""
-    if isinstance(obj, dict):
-        return {k: clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [clean(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return clean(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
+def _key(k) -> tuple[str, int]:
+    """(solver, repeat) of an expected key: a bare solver name is repeat 0."""
+    return (k, 0) if isinstance(k, str) else (str(k[0]), int(k[1]))
 
 
-def _num(v) -> float:
-    return float("nan") if v is None else float(v)
-
-
-def add_deltas(rows: list[dict], baselines=DELTA_PAPER_BASELINES) -> list[dict]:
-    """Fill delta and delta_paper of one trial's rows (in place; also returned).
-
-    delta = (J - best) / best with J a row's credited cost max(``cost``, ``flown_cost``) (the
-    latter: the evaluator's cost of flying its heading and then straight to the goal; see
-    :mod:`mintex.evaluate`) and best the least J among the trial's feasible ``ok`` rows;
-    delta_paper = (cost_paper - base) / base with base the right-Riemann cost of the first of
-    ``baselines`` (default
-    :data:`DELTA_PAPER_BASELINES`) that solved the trial feasibly
-    (the paper's delta = (C_PINN - C_analytic) / C_analytic)."""
-    def credited(r):  # rows written before flown_cost existed fall back to their own cost
-        return credited_cost(r["cost"], r["flown_cost"]) if "flown_cost" in r else r["cost"]
-
-    good = [r for r in rows if r["status"] == "ok" and r["feasible"] and credited(r) is not None]
-    best = min((credited(r) for r in good), default=None)
-    base_row = next((r for name in baselines for r in good
-                     if r["solver"] == name and r["cost_paper"] is not None), None)
-    for r in rows:
-        r["delta"] = None if best is None or credited(r) is None else clean((credited(r) - best) / best)
-        if base_row is None or r["cost_paper"] is None:
-            r["delta_paper"], r["delta_paper_vs"] = None, None
-        else:
-            base = base_row["cost_paper"]
-            r["delta_paper"] = clean((r["cost_paper"] - base) / base)
-            r["delta_paper_vs"] = base_row["solver"]
-    return rows
-
-
-def strip_timings(row: dict) -> dict:
-    """The row without the keys that depend on machine load (for run-to-run comparison)."""
-    return {k: v for k, v in row.items() if k not in TIMING_KEYS}
+def _row_key(r: dict) -> tuple[str, int]:
+    return r["solver"], int(r.get("repeat") or 0)
 
 
 def _append_lines(path: Path, rows: list[dict]) -> None:
@@ -152,8 +104,13 @@ class RunStore:
     def pending_path(self) -> Path:
         return self.path / "pending.jsonl"
 
-    def trajectory_path(self, trial: int, solver: str) -> Path:
-        return self.path / "trajectories" / f"trial_{trial:04d}" / f"{solver}.npz"
+    @property
+    def checkpoints_path(self) -> Path:
+        return self.path / "checkpoints.jsonl"
+
+    def trajectory_path(self, trial: int, solver: str, repeat: int = 0) -> Path:
+        name = f"{solver}.npz" if not repeat else f"{solver}.repeat{int(repeat)}.npz"
+        return self.path / "trajectories" / f"trial_{trial:04d}" / name
 
     def exists(self) -> bool:
         return (self.path / "config.json").exists()
@@ -187,46 +144,72 @@ class RunStore:
         atomic_write_json(path, data)
 
     # -- rows --------------------------------------------------------------------------
-    def append_pending(self, row: dict) -> None:
-        _append_lines(self.pending_path, [row])
+    def append_pending(self, row: dict, checkpoints: list[dict] | None = None) -> None:
+        """Journal one finished solve; its checkpoint records travel in the same line."""
+        _append_lines(self.pending_path, [{**row, CHECKPOINTS_FIELD: checkpoints} if checkpoints else row])
 
-    def append_trial(self, rows: list[dict]) -> None:
-        _append_lines(self.results_path, rows)
+    def append_trial(self, rows: list[dict], checkpoints: list[dict] | None = None) -> None:
+        """A complete trial: its checkpoint records first, then its rows (each one write + fsync).  A crash
+        between the two leaves the trial incomplete, and :meth:`load` drops its checkpoint records."""
+        if checkpoints:
+            _append_lines(self.checkpoints_path, checkpoints)
+        _append_lines(self.results_path, [{k: v for k, v in r.items() if k != CHECKPOINTS_FIELD} for r in rows])
 
-    def load(self, solvers: list[str]) -> tuple[dict[int, list[dict]], dict[tuple[int, str], dict]]:
-        """(complete trials {trial: rows}, finished solves of incomplete trials {(trial, solver): row}).
+    def load(self, expected) -> tuple[dict[int, list[dict]], dict[tuple[int, str, int], dict]]:
+        """(complete trials {trial: rows}, finished solves of incomplete trials {(trial, solver, repeat): row}).
 
-        Repairs the files on disk when a crash left a cut line or a partial trial."""
-        wanted = set(solvers)
+        ``expected``: the (solver, repeat) keys a complete trial has (a bare name means repeat 0; rows
+        without ``repeat`` read as repeat 0).  Journal rows keep their checkpoint records under
+        ``CHECKPOINTS_FIELD``.  Repairs the files on disk when a crash left a cut line or a partial trial,
+        and keeps in checkpoints.jsonl only the records of complete trials."""
+        keys = [_key(k) for k in expected]
+        wanted = set(keys)
         rows, bad = _read_lines(self.results_path)
-        groups: dict[int, dict[str, dict]] = {}
+        groups: dict[int, dict[tuple[str, int], dict]] = {}
         for r in rows:
-            if r["solver"] in wanted:
-                groups.setdefault(int(r["trial"]), {}).setdefault(r["solver"], r)
-        complete = {t: [g[s] for s in solvers] for t, g in groups.items() if set(g) == wanted}
+            if _row_key(r) in wanted:
+                groups.setdefault(int(r["trial"]), {}).setdefault(_row_key(r), r)
+        complete = {t: [g[k] for k in keys] for t, g in groups.items() if set(g) == wanted}
         kept = [r for t in sorted(complete) for r in complete[t]]
         if bad or len(kept) != len(rows):
             self._rewrite(self.results_path, kept)
         pend_rows, pend_bad = _read_lines(self.pending_path)
-        pending: dict[tuple[int, str], dict] = {}
+        pending: dict[tuple[int, str, int], dict] = {}
         for r in pend_rows:
             t = int(r["trial"])
-            if t not in complete and r["solver"] in wanted:
-                pending.setdefault((t, r["solver"]), r)
+            if t not in complete and _row_key(r) in wanted:
+                pending.setdefault((t, *_row_key(r)), r)
         if pend_bad:
             self._rewrite(self.pending_path, list(pending.values()))
+        self._repair_checkpoints(complete, wanted)
         return complete, pending
+
+    def _repair_checkpoints(self, complete, wanted) -> None:
+        recs, bad = _read_lines(self.checkpoints_path)
+        kept = [c for c in recs if int(c["trial"]) in complete and _row_key(c) in wanted]
+        if bad or len(kept) != len(recs):
+            self._rewrite(self.checkpoints_path, kept)
 
     def rows(self) -> list[dict]:
         """The rows of results.jsonl (what reports are made from)."""
         rows, _ = _read_lines(self.results_path)
         return rows
 
-    def finalize(self, solvers: list[str]) -> list[dict]:
-        """Rewrite results.jsonl sorted by (trial, solver order) and drop the journal."""
-        complete, _ = self.load(solvers)
+    def checkpoints(self) -> list[dict]:
+        """The checkpoint records of checkpoints.jsonl (none when the run's solvers gave none)."""
+        recs, _ = _read_lines(self.checkpoints_path)
+        return recs
+
+    def finalize(self, expected) -> list[dict]:
+        """Rewrite results.jsonl (and checkpoints.jsonl) sorted by (trial, expected order) and drop the journal."""
+        complete, _ = self.load(expected)
         rows = [r for t in sorted(complete) for r in complete[t]]
         self._rewrite(self.results_path, rows)
+        recs = self.checkpoints()
+        if recs:
+            order = {_key(k): i for i, k in enumerate(expected)}
+            recs = sorted(recs, key=lambda c: (int(c["trial"]), order.get(_row_key(c), len(order))))
+            self._rewrite(self.checkpoints_path, recs)
         if self.pending_path.exists():
             self.pending_path.unlink()
         return rows
@@ -236,9 +219,9 @@ class RunStore:
         atomic_write_text(path, "".join(json.dumps(clean(r), allow_nan=False) + "\n" for r in rows))
 
     # -- trajectories ------------------------------------------------------------------
-    def save_trajectory(self, trial: int, solver: str, traj: dict) -> None:
+    def save_trajectory(self, trial: int, solver: str, traj: dict, repeat: int = 0) -> None:
         """Write one trajectory (dict of arrays t, x, psi[, p]) atomically as .npz."""
-        path = self.trajectory_path(trial, solver)
+        path = self.trajectory_path(trial, solver, repeat)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.tmp")
         arrays = {k: np.asarray(v, dtype=float) for k, v in traj.items() if v is not None}
@@ -248,10 +231,10 @@ class RunStore:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
 
-    def load_trajectory(self, trial: int, solver: str):
+    def load_trajectory(self, trial: int, solver: str, repeat: int = 0):
         from mintex.trajectory import Trajectory
 
-        path = self.trajectory_path(trial, solver)
+        path = self.trajectory_path(trial, solver, repeat)
         if not path.exists():
             return None
         with np.load(path) as z:

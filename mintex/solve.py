@@ -13,30 +13,18 @@ killed at the limit; without it, in this process.
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 from pathlib import Path
 
 from mintex import solvers
 from mintex.cli import EXIT_FAILED, EXIT_OK, ArgumentParser, UsageError, parse_options, run_main
-from mintex.evaluate import MISS_TOL, score
+from mintex.evaluate import MISS_TOL_DIVISOR
+from mintex.loader import load_problem
 from mintex.options import OptionError
-from mintex.problem import Problem, load_problem
+from mintex.problem import Problem
+from mintex.rows import score_output, solve_record
 from mintex.trajectory import SolverOutput
-
-
-def clean(obj):
-    """JSON-safe copy: NaN/inf become null, numpy scalars become floats."""
-    if isinstance(obj, dict):
-        return {k: clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [clean(v) for v in obj]
-    if hasattr(obj, "item") and not isinstance(obj, (str, bytes)):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def resolve_solver(name: str, preset: str | None, options: dict) -> type[solvers.Solver]:
@@ -83,22 +71,7 @@ def run_solver(cls, problem: Problem, preset, options, timeout=None):
     return out, build, time.perf_counter() - t0
 
 
-def result_record(name, preset, out: SolverOutput, ev, build, wall) -> dict:
-    return clean({
-        "solver": name, "preset": preset, "status": out.status, "message": out.message,
-        "cost": ev.cost, "cost_paper": ev.cost_paper, "replay_cost": ev.replay_cost,
-        "flown_cost": ev.flown_cost, "terminal_miss": ev.terminal_miss,
-        "workspace_excursion": ev.workspace_excursion,
-        "tf": ev.tf, "feasible": ev.feasible,
-        "wall_time_s": wall, "cpu_s": _cpu(out), "build_time_s": build, "iterations": out.iterations,
-        "residuals": ev.residuals, "costate_source": ev.costate_source,
-    })
-
-
-def _cpu(out: SolverOutput):
-    """The solver's CPU seconds for the solve (``info["cpu_s"]``, set by ``Solver.run``), else None."""
-    v = (out.info or {}).get("cpu_s")
-    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+result_record = solve_record  # the record this command prints (mintex.rows builds it)
 
 
 def build_parser() -> ArgumentParser:
@@ -111,8 +84,10 @@ def build_parser() -> ArgumentParser:
     ap.add_argument("--plot", help="write a trajectory plot (PNG/PDF) here")
     ap.add_argument("--checkpoint", help="trained model for pinn-x0 / pinn-pair / nn-x0 / nn-pair")
     ap.add_argument("--option", action="append", metavar="KEY=VALUE", help="solver option")
-    ap.add_argument("--miss-tol", type=float, default=MISS_TOL,
-                    help=f"feasibility tolerance on the replayed terminal miss [m] (default {MISS_TOL})")
+    ap.add_argument("--miss-tol", type=float, metavar="METRES",
+                    help="feasibility tolerance on the replayed terminal miss and the workspace excursion, "
+                         f"in metres (default: the workspace's longer side / {MISS_TOL_DIVISOR}, 0.05 m on "
+                         "the paper's 30 m workspace; the row's miss_tol says which applied)")
     ap.add_argument("--list", action="store_true", help="list solvers and exit")
     return ap
 
@@ -136,7 +111,7 @@ def main(argv=None) -> int:
         raise UsageError("--solver: required (available: " + ", ".join(solvers.available()) + ")")
     if args.timeout is not None and not args.timeout > 0:
         raise UsageError(f"--timeout {args.timeout}: must be > 0")
-    if not args.miss_tol > 0:
+    if args.miss_tol is not None and not args.miss_tol > 0:
         raise UsageError(f"--miss-tol {args.miss_tol}: must be > 0")
     problem = load_problem(args.problem)
     options = parse_options(args.option)
@@ -144,7 +119,7 @@ def main(argv=None) -> int:
         options["checkpoint"] = args.checkpoint
     cls = resolve_solver(args.solver, args.preset, options)
     out, build, wall = run_solver(cls, problem, args.preset, options, args.timeout)
-    ev = score(problem, out, args.miss_tol)
+    out, ev = score_output(problem, out, args.miss_tol)
     record = result_record(cls.name, args.preset or cls.presets[0], out, ev, build, wall)
     print(json.dumps(record))
     if out.trajectory is not None and out.trajectory.check() is None:

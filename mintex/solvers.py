@@ -18,8 +18,12 @@ reason* when a dependency is missing instead of breaking the listing.
         def solve(self, problem) -> SolverOutput: ...   # one endpoint pair
 
 The construction is the one-time build (timed as ``build_time_s``); ``solve`` is the
-timed solve of one endpoint pair of the same field. Solvers never score
-themselves: :mod:`mintex.evaluate` does. Runners call :meth:`Solver.run` (``solve``
+timed solve of one endpoint pair of the same field. Both see the problem in units close to the
+paper's (:func:`mintex.scaling.nondimensional`: power-of-two factors, exactly 1 on the paper's
+problems) and the answer is mapped back to the caller's units, however the solver is called;
+conditioned networks, and any solver with ``nondimensional = False`` (``shooting-gekko``), see the
+problem as given.
+Solvers never score themselves: :mod:`mintex.evaluate` does. Runners call :meth:`Solver.run` (``solve``
 with exceptions turned into ``failed`` outputs and the CPU time recorded). Solvers are
 discovered from the modules of the ``baselines`` package, from ``mintex.pinn.solver`` and
 ``mintex.pinn.conditioned``, from the ``mintex.solvers`` entry point group and from the
@@ -35,13 +39,13 @@ import pkgutil
 import time
 import traceback
 from dataclasses import dataclass
+from functools import wraps
 from typing import ClassVar
 
 from mintex.problem import Problem
+from mintex.scaling import nondimensional
 from mintex.trajectory import SolverOutput
 
-SOLVER_NAMES = ("collocation", "shooting-scipy", "shooting-gekko", "reference", "pinn", "pinn-shooting",
-                "neural-direct", "pinn-x0", "pinn-pair", "nn-x0", "nn-pair")
 BUILTIN_MODULES = ("mintex.pinn.solver", "mintex.pinn.conditioned")
 
 
@@ -54,9 +58,33 @@ class Solver:
     presets: ClassVar[tuple[str, ...]] = ("default",)
     description: ClassVar[str] = ""
     needs_checkpoint: ClassVar[bool] = False
+    # Metadata the runner and the report read (never lists of solver names):
+    order: ClassVar[int] = 100  # position in --list and in the default solver list (then by name)
+    paper_baseline_rank: ClassVar[int | None] = None  # delta_paper's "analytic" cost: lowest present wins
+    conditioned: ClassVar[bool] = False  # trained once, answers many pairs (the report's break-even)
+    plot_rank: ClassVar[int] = 100  # whose paths the multi-path figure (paper Fig. 3) shows: lowest first
+    # Stochastic solvers name the option that takes their random seed (mintex.compare --repeats derives
+    # one per repeat); None: deterministic, run once whatever --repeats asks.
+    seed_option: ClassVar[str | None] = None
+    # Build and solve on mintex.scaling.nondimensional(problem), answers mapped back (module docstring).
+    # Conditioned networks never do: a model is trained on, and a checkpoint must match, the problem as given.
+    nondimensional: ClassVar[bool] = True
+
+    def __init_subclass__(cls, **kwargs):
+        """Route the subclass's own ``__init__`` and ``solve`` through the non-dimensional copy."""
+        super().__init_subclass__(**kwargs)
+        if "__init__" in cls.__dict__:
+            cls.__init__ = _built_nondimensional(cls.__dict__["__init__"])
+        if "solve" in cls.__dict__:
+            cls.solve = _solved_nondimensional(cls.__dict__["solve"])
+
+    @property
+    def scales_units(self) -> bool:
+        """Whether this solver works on the non-dimensional copy of its problems."""
+        return self.nondimensional and not self.conditioned
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
-        self.problem = problem
+        self.problem = nondimensional(problem)[0] if self.scales_units else problem
         self.preset = preset or self.presets[0]
         if self.preset not in self.presets:
             raise ValueError(f"--preset {self.preset!r}: {self.name} has presets {', '.join(self.presets)}")
@@ -105,6 +133,28 @@ class Solver:
             except ImportError:
                 out[mod] = None
         return out
+
+
+def _built_nondimensional(init):
+    """``__init__`` on the non-dimensional copy (idempotent: a copy's factors are exactly 1, so the
+    ``super().__init__`` chain and nested solvers pass it on unchanged)."""
+    @wraps(init)
+    def build(self, problem, *args, **kwargs):
+        init(self, nondimensional(problem)[0] if self.scales_units else problem, *args, **kwargs)
+
+    return build
+
+
+def _solved_nondimensional(solve):
+    """``solve`` on the non-dimensional copy, its answer in the caller's units."""
+    @wraps(solve)
+    def solve_scaled(self, problem):
+        if not self.scales_units:
+            return solve(self, problem)
+        copy, scale = nondimensional(problem)
+        return scale.to_physical(solve(self, copy))
+
+    return solve_scaled
 
 
 @dataclass
@@ -171,13 +221,26 @@ def discover() -> dict[str, SolverEntry]:
 
 def entries(include_broken: bool = False) -> list[SolverEntry]:
     reg = discover()
-    out = sorted(reg.values(), key=lambda e: (SOLVER_NAMES.index(e.name)
-                                              if e.name in SOLVER_NAMES else 99, e.name))
+    out = sorted(reg.values(), key=lambda e: (e.cls.order, e.name))
     return out + (list(_BROKEN.values()) if include_broken else [])
 
 
 def available() -> list[str]:
     return [e.name for e in entries() if e.available]
+
+
+def attribute(name: str, attr: str, default=None):
+    """A registered solver's class attribute, for a solver name or a run's ``NAME:PRESET`` label
+    (``default`` for a name not registered here, e.g. a
+    solver of an older run or one whose module is not importable on this machine)."""
+    entry = discover().get(name.partition(":")[0])  # a run's label NAME:PRESET is a variant of NAME
+    return getattr(entry.cls, attr, default) if entry is not None and entry.cls is not None else default
+
+
+def paper_baselines(names) -> list[str]:
+    """The solvers among ``names`` that can give delta_paper's "analytic" cost, best rank first."""
+    ranked = [(attribute(n, "paper_baseline_rank"), n) for n in names]
+    return [n for r, n in sorted((r, n) for r, n in ranked if r is not None)]
 
 
 def get(name: str) -> type[Solver]:

@@ -18,10 +18,12 @@ from __future__ import annotations
 
 import functools
 import importlib
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mintex.problem import Field
+if TYPE_CHECKING:  # annotations only: mintex.problem evaluates its fields with this module
+    from mintex.problem import Field
 
 
 def _backend(*values):

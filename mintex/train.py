@@ -6,8 +6,9 @@
     python -m mintex.train --solver nn-pair --field paper-static --out FILE [--preset fast|smoke]
 
 ``--field`` is a field preset (paper-static, paper-time-varying, random:SEED,
-random-tv:SEED; workspace, speed and lam are the paper's) or a problem JSON file
-(its field, workspace, speed and lam are used; its goal is the default goal).
+random-tv:SEED; workspace, speed and lam are the paper's), a problem JSON file
+(its field, workspace, speed and lam are used; its goal is the default goal) or a field
+JSON file (on the paper's workspace, as with ``mintex.compare --field``).
 ``pinn-*`` are trained on the PMP conditions (``--epochs``: steps of the PMP stage), ``nn-*``
 on fast-marching paths only (``--epochs``: its supervised steps, option ``warm_epochs``).
 ``-x0`` trains for one goal (``--goal``, default the problem's goal); the checkpoint then
@@ -22,21 +23,19 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 
 from mintex.cli import EXIT_OK, ArgumentParser, UsageError, parse_options, run_main
-from mintex.problem import ProblemError, load_problem
-
-SOLVERS = ("pinn-x0", "pinn-pair", "nn-x0", "nn-pair")
+from mintex.loader import load_field_spec
+from mintex.problem import ProblemError
 
 
 def build_parser() -> ArgumentParser:
     from mintex.pinn.conditioned import SOLVERS as CLASSES
 
-    presets = tuple(dict.fromkeys(p for n in SOLVERS for p in CLASSES[n].presets))
+    presets = tuple(dict.fromkeys(p for cls in CLASSES.values() for p in cls.presets))
     ap = ArgumentParser(prog="python -m mintex.train", description=__doc__.split("\n")[0])
-    ap.add_argument("--solver", required=True, choices=SOLVERS, help="which conditioned solver")
-    ap.add_argument("--field", required=True, help="field preset name or problem JSON file")
+    ap.add_argument("--solver", required=True, choices=tuple(CLASSES), help="which conditioned solver")
+    ap.add_argument("--field", required=True, help="field preset name, problem JSON file or field JSON file")
     ap.add_argument("--goal", nargs=2, type=float, metavar=("X", "Y"), help="goal of an -x0 model")
     ap.add_argument("--out", required=True, help="checkpoint file to write")
     ap.add_argument("--preset", default="fast", choices=presets,
@@ -50,13 +49,8 @@ def build_parser() -> ArgumentParser:
 
 
 def base_problem(spec: str, goal):
-    """The problem template for a field preset or problem file, with the goal applied."""
-    from mintex.presets import paper_problem
-
-    if spec.endswith(".json") or Path(spec).is_file():
-        problem = load_problem(spec)
-    else:
-        problem = paper_problem(spec)  # ProblemError names an unknown preset
+    """The problem template for a field preset, problem file or field file, with the goal applied."""
+    problem, _ = load_field_spec(spec, "--field")  # ProblemError names the preset or file
     if goal is not None:
         start = problem.start
         if abs(start[0] - goal[0]) + abs(start[1] - goal[1]) < 1e-9:  # the template start is arbitrary

@@ -1,10 +1,15 @@
 """What every solver returns: a trajectory (t, x, psi[, p]) plus a status.
 
 Solvers never score themselves; :mod:`mintex.evaluate` does, identically for all.
+A solver that has intermediate answers (a network during training, a multi-start, a
+refinement) also returns them as :class:`Checkpoint` s, collected by a
+:class:`CheckpointRecorder` that keeps its own CPU time out of the checkpoints' clock.
 """
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -60,15 +65,53 @@ class Trajectory:
 
 
 @dataclass
+class Checkpoint:
+    """An intermediate answer: the solver's CPU seconds since the start of the solve when it
+    existed, its trajectory and a label (e.g. "epoch 500", "N=20", "start fmm")."""
+
+    cpu_s: float
+    trajectory: Trajectory
+    label: str = ""
+
+
+class CheckpointRecorder:
+    """Collects checkpoints of one solve.  ``cpu_s`` counts this process's CPU seconds since the
+    recorder was made, less the time spent making checkpoints, so recording does not move the
+    clock of the answers after it.  A disabled recorder calls nothing."""
+
+    def __init__(self, enabled: bool = True):
+        self.enabled = bool(enabled)
+        self.checkpoints: list[Checkpoint] = []
+        self._t0 = time.process_time()
+        self._spent = 0.0
+
+    def cpu_s(self) -> float:
+        return time.process_time() - self._t0 - self._spent
+
+    def add(self, label: str, make: Callable[[], Trajectory | None]) -> None:
+        """Record ``make()`` (a Trajectory, or None for no answer yet) under ``label``; unusable
+        trajectories (:meth:`Trajectory.check`) are skipped."""
+        if not self.enabled:
+            return
+        now, c0 = self.cpu_s(), time.process_time()
+        traj = make()
+        if traj is not None and traj.check() is None:
+            self.checkpoints.append(Checkpoint(now, traj, label))
+        self._spent += time.process_time() - c0
+
+
+@dataclass
 class SolverOutput:
     """A solver's answer: status ok|failed|timeout, a message, the trajectory (None
-    when it has none), its iteration count and any solver-specific information."""
+    when it has none), its iteration count, any solver-specific information and the
+    intermediate answers (:class:`Checkpoint`, CPU-ordered, the final answer not among them)."""
 
     status: str
     message: str = ""
     trajectory: Trajectory | None = None
     iterations: int | None = None
     info: dict = field(default_factory=dict)
+    checkpoints: list[Checkpoint] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:

@@ -11,6 +11,11 @@
 - ``fake-spawn`` does what a Gekko solve does and then hangs: makes a folder with
   ``tempfile.mkdtemp`` (a file in it), starts a grandchild process (a sleeping Python) and waits
   for it.  With option ``record=FILE`` it first writes ``{"pid", "grandchild", "tmp"}`` there as JSON.
+- ``fake-noisy`` (stochastic per solve) and ``fake-trained`` (stochastic at build, conditioned; registered
+  only with $MINTEX_FAKE_CONDITIONED set): an arc whose bend follows option ``seed``, so rows show which
+  seed a repeat got.
+- ``fake-checkpoints``: the straight line with two intermediate answers (when mintex.trajectory has
+  ``Checkpoint``).
 """
 
 from __future__ import annotations
@@ -143,3 +148,57 @@ class FakeBuildFail(_Fake):
     def __init__(self, problem, preset=None, options=None):
         super().__init__(problem, preset, options)
         raise RuntimeError("fake build failure")
+
+
+def _seeded_angle(seed) -> float:
+    """An arc half-angle in [0.1, 0.4) that depends on the seed (a stand-in for a seed-dependent answer)."""
+    return 0.1 + 0.3 * (int(seed) % 997) / 997
+
+
+@register
+class FakeNoisy(_Fake):
+    """Stochastic per solve: the arc's bend follows option ``seed`` (default 0)."""
+
+    name = "fake-noisy"
+    seed_option = "seed"
+
+    def solve(self, problem):
+        return SolverOutput("ok", "seeded arc", arc(problem, _seeded_angle(self.options.get("seed", 0))),
+                            iterations=1)
+
+
+class FakeTrained(_Fake):
+    """Stochastic at build time, like a conditioned network: "trains" with option ``seed`` once, then
+    answers every pair with the bend the seed gave."""
+
+    name = "fake-trained"
+    seed_option = "seed"
+    conditioned = True
+
+    def __init__(self, problem, preset=None, options=None):
+        super().__init__(problem, preset, options)
+        self.theta = _seeded_angle(self.options.get("seed", 0))
+
+    def solve(self, problem):
+        return SolverOutput("ok", "trained arc", arc(problem, self.theta), iterations=1)
+
+
+if os.environ.get("MINTEX_FAKE_CONDITIONED"):  # only where asked: the registry keeps its real conditioned list
+    register(FakeTrained)
+
+
+try:
+    from mintex.trajectory import Checkpoint
+except ImportError:  # checkpoints not in this tree: fake-checkpoints is not registered
+    Checkpoint = None
+
+if Checkpoint is not None:
+    @register
+    class FakeCheckpoints(_Fake):
+        """The straight line, with two intermediate answers: a wide arc, then a shallow one."""
+
+        name = "fake-checkpoints"
+
+        def solve(self, problem):
+            cps = [Checkpoint(0.01, arc(problem, 0.6), "iter 1"), Checkpoint(0.02, arc(problem, 0.2), "iter 2")]
+            return SolverOutput("ok", "line after two arcs", line(problem), iterations=3, checkpoints=cps)

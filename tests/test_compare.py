@@ -19,8 +19,9 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import tests.fake_solvers  # noqa: E402,F401 - registers the fake solvers in this process
-from mintex import compare, solvers  # noqa: E402
-from mintex.cli import run_main  # noqa: E402
+from mintex import compare, solvers, variants  # noqa: E402
+from mintex.cli import UsageError, run_main  # noqa: E402
+from mintex.rows import derive_seed  # noqa: E402
 from mintex.runstore import ROW_KEYS, RunStore, add_deltas, strip_timings  # noqa: E402
 from tests.fake_solvers import ARC_HALF_ANGLE  # noqa: E402
 
@@ -36,6 +37,7 @@ def env():
     e["PYTHONPATH"] = str(ROOT) + os.pathsep + e.get("PYTHONPATH", "")
     e.setdefault("MINTEX_FAKE_SLEEP", "0.3")
     e["OMP_NUM_THREADS"] = "1"
+    e["MINTEX_FAKE_CONDITIONED"] = "1"  # registers fake-trained in the runs' processes
     return e
 
 
@@ -55,7 +57,7 @@ def rows_of(path):
 
 
 def comparable(rows):
-    return sorted((strip_timings(r) for r in rows), key=lambda r: (r["trial"], r["solver"]))
+    return sorted((strip_timings(r) for r in rows), key=lambda r: (r["trial"], r["solver"], r.get("repeat", 0)))
 
 
 @pytest.fixture(scope="module")
@@ -137,7 +139,7 @@ def test_add_deltas_uses_best_feasible_ok_row():
             {"solver": "reference", "status": "ok", "feasible": True, "cost": 2.5, "cost_paper": 2.0},
             {"solver": "c", "status": "ok", "feasible": False, "cost": 1.0, "cost_paper": 1.0},
             {"solver": "d", "status": "failed", "feasible": False, "cost": None, "cost_paper": None}]
-    add_deltas(rows)
+    add_deltas(rows, ["reference"])
     assert [r["delta"] for r in rows] == [0.0, 0.25, -0.5, None]
     assert rows[0]["delta_paper"] == pytest.approx(0.1) and rows[0]["delta_paper_vs"] == "reference"
     assert rows[3]["delta_paper"] is None
@@ -297,9 +299,29 @@ def test_store_repairs_cut_lines_and_partial_trials(tmp_path):
     with open(store.pending_path, "a") as fh:
         fh.write('{"trial": 1, "solver": "b", "sta')
     complete, pending = store.load(["a", "b"])
-    assert sorted(complete) == [0] and sorted(pending) == [(1, "a")]
+    assert sorted(complete) == [0] and sorted(pending) == [(1, "a", 0)]  # rows without repeat: repeat 0
     assert len(store.rows()) == 2 and store.results_path.read_text().endswith("\n")
     assert store.pending_path.read_text().endswith("\n")
+
+
+def test_store_keeps_checkpoints_of_complete_trials_only(tmp_path):
+    """checkpoints.jsonl: a trial's records are written just before its rows; a crash between the two
+    (or a trial cut short) drops them on load, so finishing the trial again never duplicates them."""
+    store = RunStore(tmp_path)
+    row = {"trial": 0, "solver": "a", "repeat": 0, "status": "ok", "feasible": True, "cost": 1.0,
+           "cost_paper": 1.0}
+    cp = {"trial": 0, "solver": "a", "repeat": 0, "label": "epoch 10", "cpu_s": 0.1, "cost": 1.5,
+          "flown_cost": 1.6, "terminal_miss": 0.2, "feasible": False}
+    store.append_pending(row, [cp])
+    complete, pending = store.load([("a", 0)])
+    assert pending[(0, "a", 0)]["checkpoints"] == [cp]
+    store.append_trial([pending[(0, "a", 0)]], [cp])
+    assert "checkpoints" not in store.rows()[0] and store.checkpoints() == [cp]
+    # trial 1: its checkpoints reached the file, its rows did not (crash in between)
+    store.append_trial([], [{**cp, "trial": 1}])
+    complete, pending = store.load([("a", 0)])
+    assert sorted(complete) == [0] and store.checkpoints() == [cp]
+    assert store.finalize([("a", 0)]) == store.rows() and store.checkpoints() == [cp]
 
 
 # -- parallel = serial ---------------------------------------------------------------------
@@ -327,6 +349,11 @@ def test_parallel_rows_equal_serial(tmp_path, uniform, fake_run, mode):
     ["--solvers", "reference", "--option", "reference.N_fine=1"],
     ["--solvers", "pinn-shooting", "--option", "pinn-shooting.pinn_width=0"],
     ["--solvers", "shooting-gekko", "--option", "shooting-gekko.seeds=x"],
+    ["--repeats", "0"], ["--solvers", "fake-line:huge"], ["--solvers", "fake-line:"],
+    ["--solvers", "fake-line:smoke", "--option", "fake-line:default.k=1"],  # a variant not in the run
+    ["--solvers", "nope:smoke"], ["--solvers", "pinn:fast,pinn:paper", "--option", "pinn:paper.width=0"],
+    ["--solvers", "fake-noisy", "--repeats", "2", "--option", "fake-noisy.seed=3"],  # seeds are derived
+    ["--solvers", "fake-line:smoke", "--paper-baseline", "fake-line"],
 ], ids=lambda b: " ".join(b))
 def test_invalid_options_exit_2_and_write_nothing(tmp_path, capsys, bad):
     (tmp_path / "bad.json").write_text("{not json")
@@ -354,3 +381,104 @@ def test_existing_run_needs_resume_and_same_config(tmp_path, uniform, capsys, mo
     assert run_main(compare.main, [*base, "--resume", "--seed", "5"], prog="mintex.compare") == 2
     assert "seed differs" in capsys.readouterr().err
     assert (out / "results.jsonl").read_text() == before
+
+
+# -- repeats and variants --------------------------------------------------------------------
+HAS_CHECKPOINTS = "fake-checkpoints" in solvers.available()
+REPEATS = 2
+REPEAT_TRIALS = 2  # kept small: a per-solve seed rebuilds the solver (a new process) for every solve
+REPEAT_SOLVERS = ["fake-noisy", "fake-trained", "fake-slow", "fake-line:smoke",
+                  *(["fake-checkpoints"] if HAS_CHECKPOINTS else [])]
+
+
+def repeat_args(uniform):
+    return ["--field", uniform / "uniform.json", "--trials", REPEAT_TRIALS, "--solvers", ",".join(REPEAT_SOLVERS),
+            "--repeats", REPEATS, "--seed", 4, "--paper-baseline", "fake-slow"]
+
+
+@pytest.fixture(scope="module")
+def repeat_run(tmp_path_factory, uniform):
+    out = tmp_path_factory.mktemp("runs") / "repeats"
+    run_compare(*repeat_args(uniform), "--out", out)
+    return out
+
+
+def test_derived_seeds_differ_across_repeats_and_are_stable():
+    seeds = {(r, t): derive_seed(4, "pinn:paper", r, t) for r in range(3) for t in range(3)}
+    assert len(set(seeds.values())) == 9 and all(0 <= v < 2 ** 31 for v in seeds.values())
+    assert derive_seed(4, "pinn:paper", 0, 0) != derive_seed(4, "pinn", 0, 0) != derive_seed(5, "pinn", 0, 0)
+    assert derive_seed(4, "nn-x0", 1) == derive_seed(4, "nn-x0", 1) != derive_seed(4, "nn-x0", 2)
+    code = "from mintex.rows import derive_seed; print([derive_seed(4, 'pinn:paper', r, t) for r in range(3) " \
+           "for t in range(3)])"
+    for hash_seed in ("1", "2"):  # another process, another str-hash salt: the same seeds
+        e = {**env(), "PYTHONHASHSEED": hash_seed}
+        p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=e, capture_output=True, text=True)
+        assert json.loads(p.stdout) == [seeds[r, t] for r in range(3) for t in range(3)]
+
+
+def test_repeat_rows_seeds_and_deltas(repeat_run):
+    rows = rows_of(repeat_run)
+    keys = [(r["trial"], r["solver"], r["repeat"]) for r in rows]
+    per_trial = [(s, k) for s in REPEAT_SOLVERS
+                 for k in range(REPEATS if s in ("fake-noisy", "fake-trained") else 1)]
+    assert keys == [(t, s, k) for t in range(REPEAT_TRIALS) for s, k in per_trial]  # deterministic: 1 repeat
+    by = {(r["trial"], r["solver"], r["repeat"]): r for r in rows}
+    for t in range(REPEAT_TRIALS):
+        for k in range(REPEATS):
+            assert by[t, "fake-noisy", k]["solver_seed"] == derive_seed(4, "fake-noisy", k, t)
+            assert by[t, "fake-trained", k]["solver_seed"] == derive_seed(4, "fake-trained", k)  # one per repeat
+        assert by[t, "fake-noisy", 0]["cost"] != by[t, "fake-noisy", 1]["cost"]
+        assert by[t, "fake-slow", 0]["solver_seed"] is None and by[t, "fake-slow", 0]["delta"] == 0.0
+        line = by[t, "fake-line:smoke", 0]
+        assert line["preset"] == "smoke" and line["delta"] == 0.0 and line["delta_paper_vs"] == "fake-slow"
+        best = min(r["cost"] for r in rows if r["trial"] == t)  # delta's best over every repeat
+        for k in range(REPEATS):
+            r = by[t, "fake-noisy", k]
+            assert r["delta"] == pytest.approx((max(r["cost"], r["flown_cost"]) - best) / best, rel=1e-9)
+    assert RunStore(repeat_run).load_trajectory(0, "fake-noisy", 1) is not None
+    config = json.loads((repeat_run / "config.json").read_text())
+    assert config["solver_repeats"] == {s: REPEATS if s in ("fake-noisy", "fake-trained") else 1
+                                        for s in REPEAT_SOLVERS}
+
+
+@pytest.mark.skipif(not HAS_CHECKPOINTS, reason="mintex.trajectory has no Checkpoint")
+def test_checkpoints_are_stored_beside_the_rows(repeat_run):
+    recs = RunStore(repeat_run).checkpoints()
+    assert [(c["trial"], c["label"]) for c in recs] == [(t, lab) for t in range(REPEAT_TRIALS)
+                                                         for lab in ("iter 1", "iter 2", "final")]
+    assert all(c["solver"] == "fake-checkpoints" and c["repeat"] == 0 and c["feasible"] for c in recs)
+    row0 = next(r for r in rows_of(repeat_run) if r["solver"] == "fake-checkpoints")
+    assert recs[2]["cost"] == pytest.approx(row0["cost"]) and recs[0]["cost"] > recs[1]["cost"] > recs[2]["cost"]
+
+
+def test_repeat_rows_equal_serial_under_workers_and_after_kill_resume(tmp_path, uniform, repeat_run):
+    par = tmp_path / "par"
+    run_compare(*repeat_args(uniform), "--out", par, "--workers", 2)
+    assert comparable(rows_of(par)) == comparable(rows_of(repeat_run))
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(compare_cmd(*repeat_args(uniform), "--out", out), cwd=ROOT, env=env(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    pending = out / "pending.jsonl"
+    deadline = time.time() + 180
+    while time.time() < deadline and proc.poll() is None:  # kill inside trial 1, after trial 0 completed
+        if pending.exists() and any(json.loads(x)["trial"] >= 1 for x in pending.read_text().splitlines()):
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "run finished before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    run_compare(*repeat_args(uniform), "--out", out, "--resume")
+    assert comparable(rows_of(out)) == comparable(rows_of(repeat_run))
+    if HAS_CHECKPOINTS:  # no checkpoint record lost or doubled by the crash
+        def untimed(recs):
+            return [{k: v for k, v in c.items() if k != "cpu_s"} for c in recs]
+
+        assert untimed(RunStore(out).checkpoints()) == untimed(RunStore(repeat_run).checkpoints())
+
+
+def test_variant_options_parse_per_label():
+    labels = ["fake-line", "fake-line:smoke", "fake-arc"]
+    opts = variants.parse_solver_options(["fake-line.a=1", "fake-line:smoke.a=2", "fake-line:smoke.b=x"], labels)
+    assert opts == {"fake-line": {"a": 1}, "fake-line:smoke": {"a": 2, "b": "x"}, "fake-arc": {}}
+    with pytest.raises(UsageError, match="fake-arc:smoke"):
+        variants.parse_solver_options(["fake-arc:smoke.a=1"], labels)

@@ -157,7 +157,7 @@ def test_options_are_validated():
 def test_conditioned_solvers_are_registered_with_honest_descriptions(name):
     entry = solvers.discover()[name]
     cls = entry.cls
-    assert entry.module == "mintex.pinn.conditioned" and name in solvers.SOLVER_NAMES
+    assert entry.module == "mintex.pinn.conditioned" and cls.conditioned
     assert "preset_configs" in vars(cls) and "presets" in vars(cls)  # each solver's presets are its own
     assert cls.presets == tuple(cls.preset_configs)
     desc = cls.description

@@ -9,8 +9,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from mintex.loader import loads_problem
 from mintex.presets import field_preset, paper_field, paper_problem, random_field
-from mintex.problem import Problem, ProblemError, loads_problem
+from mintex.problem import Problem, ProblemError
 
 EXAMPLE = {
     "workspace": [[-15, 15], [-15, 15]],

@@ -122,3 +122,31 @@ def test_run_turns_an_exception_into_a_failed_output():
 
     out = Raises(TINY).run(TINY)
     assert out.status == "failed" and "RuntimeError: boom" in out.message and "cpu_s" in out.info
+
+
+def test_solver_metadata_is_class_attributes_not_name_lists():
+    """Listing order, delta_paper baselines, break-even (conditioned) and the multi-path figure's
+    choice come from class attributes, so a solver added the documented way can take any role."""
+    names = [e.name for e in solvers.entries()]
+    assert names[:4] == ["collocation", "shooting-scipy", "shooting-gekko", "reference"]
+    assert solvers.paper_baselines(["collocation", "pinn", "shooting-scipy", "reference"]) == [
+        "reference", "shooting-scipy", "collocation"]
+    assert solvers.paper_baselines(["pinn", "neural-direct"]) == []
+    conditioned = [n for n in names if solvers.attribute(n, "conditioned")]
+    assert conditioned == ["pinn-x0", "pinn-pair", "nn-x0", "nn-pair"]
+    assert solvers.attribute("no-such-solver", "plot_rank", 100) == 100
+
+    class Mine(solvers.Solver):
+        name = "mine-test-baseline"
+        paper_baseline_rank = -1
+        conditioned = True
+
+        def solve(self, problem):  # pragma: no cover - never solved here
+            raise AssertionError
+
+    solvers.register(Mine)
+    try:
+        assert solvers.paper_baselines(["reference", "mine-test-baseline"])[0] == "mine-test-baseline"
+        assert solvers.attribute("mine-test-baseline", "conditioned") is True
+    finally:
+        solvers._REGISTRY.pop("mine-test-baseline")

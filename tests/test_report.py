@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from mintex import report  # noqa: E402
+from mintex import report, tables  # noqa: E402
 from mintex.cli import run_main  # noqa: E402
 from mintex.presets import paper_results  # noqa: E402
 
@@ -131,7 +131,7 @@ def test_interior_table_covers_the_trials_whose_best_path_keeps_off_the_walls(ru
     cut = float(np.median(list(clear.values())))  # a clearance that some trials' best paths keep, some not
     inner = {t for t, v in clear.items() if v >= cut}
     assert 0 < len(inner) < len(clear)
-    monkeypatch.setattr(report, "WALL_CLEARANCE", cut)
+    monkeypatch.setattr(tables, "WALL_CLEARANCE", cut)
     assert report.interior_trials(store, rows) == sorted(inner)
     out = tmp_path / "rep"
     assert report.main([str(run), "--out", str(out), "--no-figures"]) == 0

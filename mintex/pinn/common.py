@@ -7,7 +7,9 @@
 - :class:`StackedMLP`: K independent copies of a small network evaluated as one batched one.
 - :func:`analytic_costate`: p = -(lam + c - H_d) / v (cos psi, sin psi) (H = H_d, dH/dpsi = 0).
 - :func:`lbfgs_stage`: an L-BFGS stage on a loss that returns its named terms, with the
-  per-step loss history (the one stage runner of the recipes).
+  per-step loss history (the one stage runner of the recipes) and an optional hook after
+  every evaluation (where the recipes record checkpoints, :func:`every`).
+- :func:`trajectory_of`: a model's current answer as a :class:`mintex.trajectory.Trajectory`.
 - :func:`path_cost`: the exposure J of a geometric path (used to rank candidates).
 """
 
@@ -45,6 +47,7 @@ class TrainResult:
     terms: dict  # final unweighted L1-L10
     history: list = field(default_factory=list)  # per step: {"step", "stage", "total", L1..L10}
     info: dict = field(default_factory=dict)
+    checkpoints: list = field(default_factory=list)  # mintex.trajectory.Checkpoint, intermediate answers
 
 
 def device_of(cfg) -> torch.device:
@@ -77,6 +80,26 @@ def sample(fn, n, dtype, dev):
     return t, x, psi.cpu().numpy(), p
 
 
+def trajectory_of(fn, n, dtype, dev):
+    """:func:`sample` of ``fn`` as a Trajectory (None when the samples are unusable)."""
+    from mintex.trajectory import Trajectory
+
+    traj = Trajectory(*sample(fn, n, dtype, dev))
+    return traj if traj.check() is None else None
+
+
+def every(recorder, k: int, label: str, make):
+    """A hook for :func:`lbfgs_stage`: record ``make()`` as "label n" after every k-th evaluation
+    (None when the recorder is off or k = 0)."""
+    if not recorder.enabled or k <= 0:
+        return None
+
+    def hook(n):
+        if n % k == 0:
+            recorder.add(f"{label} {n}", make)
+    return hook
+
+
 def lbfgs(params, closure, iters, tol=1e-12, history=50):
     """torch L-BFGS (strong Wolfe) for at most ``iters`` iterations; returns the iterations done."""
     if iters <= 0:
@@ -88,9 +111,12 @@ def lbfgs(params, closure, iters, tol=1e-12, history=50):
     return opt.state[opt._params[0]].get("n_iter", 0)
 
 
-def lbfgs_stage(params, loss_fn, iters, history, stage, t0, tol=1e-12, memory=50):
+def lbfgs_stage(params, loss_fn, iters, history, stage, t0, tol=1e-12, memory=50, on_eval=None):
     """L-BFGS on ``loss_fn() -> (loss, terms)``; every evaluation appends a history row
-    (step, stage, time, total and the terms, reduced to floats by their minimum over a batch)."""
+    (step, stage, time, total and the terms, reduced to floats by their minimum over a batch),
+    then calls ``on_eval(n)`` with the stage's evaluation count n when given."""
+    count = [0]
+
     def closure():
         for p in params:
             p.grad = None
@@ -99,6 +125,9 @@ def lbfgs_stage(params, loss_fn, iters, history, stage, t0, tol=1e-12, memory=50
         row = {k: float(v.detach().min()) if torch.is_tensor(v) else float(v) for k, v in terms.items()}
         history.append({"step": len(history) + 1, "stage": stage, "time_s": time.perf_counter() - t0,
                         "total": float(loss.detach()), **row})
+        count[0] += 1
+        if on_eval is not None:
+            on_eval(count[0])
         return loss
 
     return lbfgs(params, closure, iters, tol, memory)

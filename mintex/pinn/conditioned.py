@@ -119,6 +119,8 @@ PINN_PRESETS = {
 
 class _Conditioned(Solver):
     handles = ("static", "time_varying")
+    conditioned = True
+    seed_option = "seed"  # the training's seed: one training per repeat (mintex.solvers.Solver)
     requires = ("torch",)
     kind: ClassVar[str] = "pair"
     config_class: ClassVar[type] = ConditionedConfig
@@ -259,6 +261,7 @@ class _PhysicsInformed(_Conditioned):
 @register
 class NnX0(_Supervised):
     name = "nn-x0"
+    order, plot_rank = 9, 4  # ranks: see mintex.solvers.Solver
     kind = "x0"
     preset_configs = {k: dict(v) for k, v in NN_PRESETS.items()}
     presets = tuple(preset_configs)
@@ -269,6 +272,7 @@ class NnX0(_Supervised):
 @register
 class NnPair(_Supervised):
     name = "nn-pair"
+    order, plot_rank = 10, 3  # ranks: see mintex.solvers.Solver
     kind = "pair"
     preset_configs = {k: dict(v) for k, v in NN_PRESETS.items()}
     presets = tuple(preset_configs)
@@ -279,6 +283,7 @@ class NnPair(_Supervised):
 @register
 class PinnX0(_PhysicsInformed):
     name = "pinn-x0"
+    order, plot_rank = 7, 1  # ranks: see mintex.solvers.Solver
     kind = "x0"
     preset_configs = {k: dict(v) for k, v in PINN_PRESETS.items()}
     presets = tuple(preset_configs)
@@ -289,6 +294,7 @@ class PinnX0(_PhysicsInformed):
 @register
 class PinnPair(_PhysicsInformed):
     name = "pinn-pair"
+    order, plot_rank = 8, 0  # ranks: see mintex.solvers.Solver
     kind = "pair"
     preset_configs = {k: dict(v) for k, v in PINN_PRESETS.items()}
     presets = tuple(preset_configs)

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from mintex import threat
-from mintex.pmp import analytic_costate
+from mintex.pmp import analytic_costate, hamiltonian_rate
 from mintex.problem import Problem
 from mintex.trajectory import Trajectory
 
@@ -138,15 +138,16 @@ def evaluate_model(model, problem: Problem, x0, xf, tau, *, second: bool):
         dc = c1 * dx[..., 0] + c2 * dx[..., 1] + tf * ct  # dc/dtau along the path
         dp = -dc[..., None] / v * u - (lam + c)[..., None] / v * du + dpn
         out["dpsi"], out["dp1"], out["dp2"] = dpsi, dp[..., 0], dp[..., 1]
-        out["dH"] = dc + v * ((dp * u).sum(-1) + (p * du).sum(-1))
+        out["dH"] = hamiltonian_rate(speed=v, tf=tf, c1=c1, c2=c2, ct=ct, dx1=dx[..., 0], dx2=dx[..., 1],
+                                     p1=p[..., 0], p2=p[..., 1], dp1=dp[..., 0], dp2=dp[..., 1], dpsi=dpsi,
+                                     u1=u[..., 0], u2=u[..., 1])
     return out
 
 
 def loss_terms(model, problem: Problem, x0, xf, tau, cfg):
     """(total PMP loss, dict of per-term means) on one batch of conditions x tau.  ``cfg``
     supplies the weights w_cost, w_kinematics, w_hamiltonian, w_costate, w_l2, w_box."""
-    import torch
-
+    from mintex.pinn.losses import workspace_penalty
     from mintex.residuals import residual_terms
 
     second = cfg.w_costate > 0 or cfg.w_l2 > 0  # L2, L5, L6 need d2x/dtau2
@@ -175,10 +176,7 @@ def loss_terms(model, problem: Problem, x0, xf, tau, cfg):
         total = total + cfg.w_costate * (terms["L5"] + terms["L6"]) / c_ref ** 2
     if cfg.w_l2 > 0:
         total = total + cfg.w_l2 * terms["L2"] / c_ref ** 2
-    (a, b), (c, d) = problem.workspace
-    x = torch.stack([q["x1"], q["x2"]], -1)
-    over = (torch.relu(x - x.new_tensor([b, d])) + torch.relu(x.new_tensor([a, c]) - x))  # (B, N, 2) metres
-    box = (over ** 2).sum(-1).mean(-1)
+    box = workspace_penalty(problem, q["x1"], q["x2"])  # mean squared distance outside the box (m^2)
     total = (total + cfg.w_box * box).mean()
     log = {k: float(terms[k].detach().mean()) for k in ("L1", "L2", "L3", "L4", "L5", "L6", "L7")}
     log["cost_n"] = float(cost_n.detach().mean())

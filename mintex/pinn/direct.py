@@ -19,7 +19,10 @@ conditions only fit the heading / co-state network to the *frozen* path.
      construction); optionally (``pmp_iters``) L-BFGS on all parameters with a small
      L10 weight (off by default: it moved paths off the least-cost extremal).
 
-Options: :class:`DirectConfig` (docs/pinn.md).
+Checkpoints (``checkpoints``): the kept path after the path stage and every ``checkpoint_every``
+L-BFGS evaluations of its refinement (heading from the path's tangent, tf from its length), then
+the networks' answer after the pre-fit and every ``checkpoint_every`` evaluations of the PMP
+stages.  Options: :class:`DirectConfig` (docs/pinn.md).
 """
 
 from __future__ import annotations
@@ -38,18 +41,22 @@ from mintex.pinn.common import (
     analytic_costate,
     detour_offsets,
     device_of,
+    every,
     fit,
     floats,
     initial_shapes,
     lbfgs_stage,
     path_cost,
     sample,
+    trajectory_of,
     unwrap,
     write_curve,
 )
-from mintex.pinn.losses import TERM_NAMES, pmp_terms, weighted_sum, workspace_excursion, workspace_penalty
+from mintex.pinn.losses import TERM_NAMES, pmp_terms, weighted_sum, workspace_penalty
+from mintex.pmp import box_excursion
 from mintex.problem import Problem
 from mintex.residuals import desired_hamiltonian
+from mintex.trajectory import CheckpointRecorder, Trajectory
 
 
 @dataclass
@@ -88,6 +95,8 @@ class DirectConfig:
     workspace_margin: float = 0.03  # m: the penalty acts from this far inside the box edges, so that the
     #   replay of psi (which drifts a few cm where the path runs along an edge) stays inside too
     workspace_tol: float = 0.02  # m: after the path stage a candidate counts as inside up to this excursion
+    checkpoints: bool = True  # record intermediate answers (SolverOutput.checkpoints); off: none made
+    checkpoint_every: int = 200  # L-BFGS evaluations between checkpoints (0 = stage ends only)
 
 
 @dataclass
@@ -148,11 +157,25 @@ def _path_stage(problem, cfg, models, tau_all, history, t0):
     it = lbfgs_stage(params, path_loss, cfg.path_iters, history, "path", t0)
     with torch.no_grad():
         J, _, x = paths(tau_all)
-        exc = workspace_excursion(problem, x[..., 0], x[..., 1])
+        exc = box_excursion(problem.workspace, x[..., 0], x[..., 1])
     return J, exc, stack, it
 
 
-def _refine_path(problem, cfg, model, tau, history, t0):
+def _path_answer(problem, model, n):
+    """The answer of the path alone: n uniform tau samples, heading along the tangent, t from the
+    arc length at speed v (None when unusable)."""
+    with torch.no_grad():
+        tau = torch.linspace(0, 1, n, dtype=model.q.dtype, device=model.q.device)[:, None]
+        x, dx = model.position_rate(tau)
+        _, speed, _ = path_cost(problem, tau[:, 0], x, dx)
+        inc = 0.5 * (speed[1:] + speed[:-1]) * torch.diff(tau[:, 0]) / problem.speed
+        t = torch.cat([torch.zeros_like(inc[:1]), torch.cumsum(inc, 0)])
+        psi = unwrap(torch.atan2(dx[:, 1], dx[:, 0]), model.psi_line)
+    traj = Trajectory(t.cpu().numpy(), x.cpu().numpy(), psi.cpu().numpy())
+    return traj if traj.check() is None else None
+
+
+def _refine_path(problem, cfg, model, tau, history, t0, on_eval=None):
     """L-BFGS on exposure + uniformity for one model's path; returns iterations."""
     params = list(model.xnet.parameters())
     j_line = model.scale * (problem.lam + problem.field.base) / problem.speed
@@ -165,7 +188,7 @@ def _refine_path(problem, cfg, model, tau, history, t0):
             loss = loss + cfg.w_workspace * workspace_penalty(problem, x[:, 0], x[:, 1], cfg.workspace_margin)
         return loss, {"L10": J}
 
-    return lbfgs_stage(params, refine_loss, cfg.refine_iters, history, "path-refine", t0)
+    return lbfgs_stage(params, refine_loss, cfg.refine_iters, history, "path-refine", t0, on_eval=on_eval)
 
 
 def _pmp_terms(problem, model, tau, path=None):
@@ -189,6 +212,7 @@ def train_direct(problem: Problem, cfg: DirectConfig) -> TrainResult:
     tf_line = math.dist(problem.x0, problem.xf) / problem.speed
     history: list = []
     steps = 0
+    rec = CheckpointRecorder(cfg.checkpoints)
     # Stage 1: one path per initial detour (trained together), keep the least exposure.
     models = []
     shapes = initial_shapes(cfg)
@@ -211,13 +235,17 @@ def train_direct(problem: Problem, cfg: DirectConfig) -> TrainResult:
         raise FloatingPointError("every initial detour diverged in the path stage")
     J_path, model, detour = float(Js[k]), models[k], list(shapes[k])
     stack.copy_to(k, model.xnet)
+    path_now = lambda: _path_answer(problem, model, cfg.n_out)  # noqa: E731
+    rec.add("path", path_now)
     if cfg.refine_iters:  # the kept path alone, L-BFGS no longer shares line searches with the others
-        steps += _refine_path(problem, cfg, model, tau, history, t0)
+        steps += _refine_path(problem, cfg, model, tau, history, t0,
+                              every(rec, cfg.checkpoint_every, "path-refine", path_now))
+        rec.add("path-refine", path_now)
         with torch.no_grad():
             J_path = float(path_cost(problem, tau[:, 0], *model.position_rate(tau))[0])
     with torch.no_grad():
         xk = model.position(tau)
-        exc_path = float(workspace_excursion(problem, xk[:, 0], xk[:, 1]))
+        exc_path = float(box_excursion(problem.workspace, xk[:, 0], xk[:, 1]))
     # Stage 2a: tf, heading and co-states from the path.
     with torch.no_grad():
         x, dx = model.position_rate(tau)
@@ -231,6 +259,9 @@ def train_direct(problem: Problem, cfg: DirectConfig) -> TrainResult:
         p1, p2 = analytic_costate(problem, c, psi, Hd)
         target = torch.stack([psi, p1, p2], -1)  # (N, 3)
     steps += fit(list(model.hnet.parameters()), lambda: model.heading_costate(tau), target, cfg.fit_iters)
+    net_now = lambda: trajectory_of(model, cfg.n_out, dtype, dev)  # noqa: E731
+    if cfg.head_iters or cfg.pmp_iters:  # the pre-fit is not the last stage
+        rec.add("fit", net_now)
     # Stage 2b: the PMP residuals, Adam then L-BFGS on all parameters.
     weights = direct_weights(problem, cfg)
     params = list(model.parameters())
@@ -264,9 +295,12 @@ def train_direct(problem: Problem, cfg: DirectConfig) -> TrainResult:
         with torch.no_grad():  # the path is frozen: evaluate it once, not in every iteration
             frozen = model.position_rate(tau)
         steps += lbfgs_stage(head, pmp_loss(head_w, path=frozen), cfg.head_iters, history, "lbfgs-head", t0,
-                             cfg.tol)
+                             cfg.tol, on_eval=every(rec, cfg.checkpoint_every, "lbfgs-head", net_now))
+        if cfg.pmp_iters:
+            rec.add("lbfgs-head", net_now)
     if cfg.pmp_iters:
-        steps += lbfgs_stage(params, pmp_loss(weights, box=True), cfg.pmp_iters, history, "lbfgs", t0, cfg.tol)
+        steps += lbfgs_stage(params, pmp_loss(weights, box=True), cfg.pmp_iters, history, "lbfgs", t0, cfg.tol,
+                             on_eval=every(rec, cfg.checkpoint_every, "lbfgs", net_now))
     train_time = time.perf_counter() - t0
     terms = floats(_pmp_terms(problem, model, tau))
     write_curve(cfg.curve, history)
@@ -275,6 +309,6 @@ def train_direct(problem: Problem, cfg: DirectConfig) -> TrainResult:
     info = {"path_cost": J_path, "detour": detour, "path_costs": [float(j) for j in Js],
             "path_excursions": [float(e) for e in exc], "path_excursion": exc_path, "weights": weights}
     return TrainResult(*res, epochs=steps, converged=pmp_ok, train_time_s=train_time,
-                       terms=terms, history=history, info=info)
+                       terms=terms, history=history, info=info, checkpoints=rec.checkpoints)
 
 

@@ -17,13 +17,17 @@ Neutral starts, several trained together: the straight line, parabolic bulges an
 S-curves (``detours``, ``s_detours``; fractions of S), each with its heading and
 analytic co-state (H = 0, dH/dpsi = 0 *along the initial guess*) and its arc-length tf.
 After the candidate stages the cheapest one inside the box (exposure of its path) is
-refined alone on ``n_points`` collocation points.  Nothing here solves the problem by
+refined alone on ``n_points`` collocation points.  Checkpoints (``checkpoints``): the
+cheapest candidate after the fit and after each candidate stage, the refined network after
+every ``checkpoint_every`` L-BFGS evaluations and at the end of each refinement stage but the
+last (that one is the answer).  Nothing here solves the problem by
 another method: no J-only path stage, no frozen path, no fast-marching or collocation
 seed.  Options: :class:`FastPinnConfig` (docs/pinn.md).
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass
@@ -38,17 +42,21 @@ from mintex.pinn.common import (
     analytic_costate,
     detour_offsets,
     device_of,
+    every,
     fit,
     floats,
     initial_shapes,
     lbfgs_stage,
     path_cost,
     sample,
+    trajectory_of,
     unwrap,
     write_curve,
 )
-from mintex.pinn.losses import pmp_terms, workspace_excursion, workspace_penalty
+from mintex.pinn.losses import pmp_terms, workspace_penalty
+from mintex.pmp import box_excursion
 from mintex.problem import Problem
+from mintex.trajectory import CheckpointRecorder
 
 
 @dataclass
@@ -91,6 +99,8 @@ class FastPinnConfig:
     curve: str = ""  # CSV file for the training curve (every loss term); "" = none
     n_out: int = 512  # trajectory samples returned (uniform in tau)
     threads: int = 1  # torch CPU threads while training (restored after)
+    checkpoints: bool = True  # record intermediate answers (SolverOutput.checkpoints); off: none made
+    checkpoint_every: int = 200  # refinement L-BFGS evaluations between checkpoints (0 = stage ends only)
 
 
 @dataclass
@@ -205,6 +215,30 @@ def _initialize(problem, cfg, cands: Candidates, tau):
     return steps
 
 
+def _rank(problem, cfg, cands: Candidates, tau):
+    """The candidate to keep: the least path exposure inside the box (the least excursion when
+    none is inside).  Returns (k, J (K,), excursion (K,))."""
+    with torch.no_grad():
+        x, dx = cands.position_rate(tau)
+        J = path_cost(problem, tau[:, 0], x, dx)[0]
+        exc = box_excursion(problem.workspace, x[..., 0], x[..., 1])
+        J = torch.where(torch.isfinite(J), J, torch.full_like(J, math.inf))
+        exc = torch.where(torch.isfinite(exc), exc, torch.full_like(exc, math.inf))
+        inside = exc <= cfg.workspace_tol
+        k = int(torch.argmin(torch.where(inside, J, torch.full_like(J, math.inf)))) if bool(inside.any()) \
+            else int(torch.argmin(exc))
+    return k, J, exc
+
+
+def _candidate_answer(problem, cfg, cands, tau, scratch, dtype, dev):
+    """The trajectory of the candidate :func:`_rank` keeps now (loaded into ``scratch``), or None."""
+    k, J, _ = _rank(problem, cfg, cands, tau)
+    if not math.isfinite(float(J[k])):
+        return None
+    cands.copy_to(k, scratch)
+    return trajectory_of(scratch, cfg.n_out, dtype, dev)
+
+
 def _single_terms(problem, model, tau, arclength=False):
     y, dy = model.outputs_rates(tau)
     tf = arclength_tf(problem, tau, dy[:, :2])[0] if arclength else model.tf()
@@ -225,9 +259,14 @@ def train_fast_pinn(problem: Problem, cfg: FastPinnConfig) -> TrainResult:
         models.append(ExactBCModel(problem, cfg.width, cfg.depth, cfg.activation, tf_line,
                                    cfg.derivatives, cfg.costate == "polar").to(dev, dtype))
     history: list = []
+    rec = CheckpointRecorder(cfg.checkpoints and cfg.tf != "arclength")  # arclength: tf is set at the end
     tau_c = torch.linspace(0, 1, cfg.candidate_points, dtype=dtype, device=dev)[:, None]
+    tau = torch.linspace(0, 1, cfg.n_points, dtype=dtype, device=dev)[:, None]
     cands = Candidates(models)
+    scratch = copy.deepcopy(models[0]) if rec.enabled else None
+    candidate_now = lambda: _candidate_answer(problem, cfg, cands, tau, scratch, dtype, dev)  # noqa: E731
     steps = _initialize(problem, cfg, cands, tau_c)
+    rec.add("fit", candidate_now)
     arc = cfg.tf == "arclength"
     params = cands.parameters() if not arc else [*cands.xs.parameters(), *cands.hs.parameters()]
     start = {"path": [p.detach().clone() for p in cands.xs.parameters()],
@@ -240,32 +279,28 @@ def train_fast_pinn(problem: Problem, cfg: FastPinnConfig) -> TrainResult:
         def cand_loss(w10=w10, wp=wp):
             terms, x = cands.terms(problem, tau_c, arc)
             return weighted_loss(problem, cfg, terms, w10, x[..., 0], x[..., 1], wp).sum(), terms
-        steps += lbfgs_stage(params, cand_loss, cfg.candidate_iters, history, f"candidates-w10={w10:g}", t0,
-                             cfg.tol)
-    tau = torch.linspace(0, 1, cfg.n_points, dtype=dtype, device=dev)[:, None]
-    with torch.no_grad():  # rank by the exposure of each candidate's path, inside the box first
-        x, dx = cands.position_rate(tau)
-        J = path_cost(problem, tau[:, 0], x, dx)[0]
-        exc = workspace_excursion(problem, x[..., 0], x[..., 1])
-        J = torch.where(torch.isfinite(J), J, torch.full_like(J, math.inf))
-        exc = torch.where(torch.isfinite(exc), exc, torch.full_like(exc, math.inf))
-        inside = exc <= cfg.workspace_tol
-        k = int(torch.argmin(torch.where(inside, J, torch.full_like(J, math.inf)))) if bool(inside.any()) \
-            else int(torch.argmin(exc))
+        stage = f"candidates-w10={w10:g}"
+        steps += lbfgs_stage(params, cand_loss, cfg.candidate_iters, history, stage, t0, cfg.tol)
+        rec.add(stage, candidate_now)
+    k, J, exc = _rank(problem, cfg, cands, tau)  # by the exposure of each candidate's path, inside the box first
     if not math.isfinite(float(J[k])):
         raise FloatingPointError("every candidate diverged")
     model = models[k]
     cands.copy_to(k, model)
     start = {key: [p[k] for p in ps] for key, ps in start.items()}  # the kept candidate's start
     mp = list(model.parameters()) if not arc else [*model.xnet.parameters(), *model.hnet.parameters()]
+    refined_now = lambda: trajectory_of(model, cfg.n_out, dtype, dev)  # noqa: E731
     for i, w10 in enumerate(cfg.refine_w_l10):
         wp = _stage_value(cfg.refine_w_pmp, i)
 
         def ref_loss(w10=w10, wp=wp):
             terms, y = _single_terms(problem, model, tau, arc)
             return weighted_loss(problem, cfg, terms, w10, y[:, 0], y[:, 1], wp), terms
-        steps += lbfgs_stage(mp, ref_loss, cfg.refine_iters, history, f"refine-w10={w10:g}", t0, cfg.tol,
-                             cfg.history)
+        stage = f"refine-w10={w10:g}"
+        hook = every(rec, cfg.checkpoint_every, stage, refined_now)
+        steps += lbfgs_stage(mp, ref_loss, cfg.refine_iters, history, stage, t0, cfg.tol, cfg.history, hook)
+        if i < len(cfg.refine_w_l10) - 1:
+            rec.add(stage, refined_now)
     if arc:  # tf of the trained path, for sampling
         with torch.no_grad():
             model.q.copy_(torch.log(arclength_tf(problem, tau, model.position_rate(tau)[1])[0] / model.tf0))
@@ -284,4 +319,4 @@ def train_fast_pinn(problem: Problem, cfg: FastPinnConfig) -> TrainResult:
     info = {"moved": moved, "candidate": list(shapes[k]), "candidate_costs": [float(j) for j in J],
             "candidate_excursions": [float(e) for e in exc]}
     return TrainResult(*res, epochs=steps, converged=ok, train_time_s=train_time, terms=terms,
-                       history=history, info=info)
+                       history=history, info=info, checkpoints=rec.checkpoints)

@@ -4,15 +4,16 @@ The residual formulas live once in :func:`mintex.residuals.residual_terms` (the
 evaluator uses the same function); this module only supplies it with torch
 tensors: the threat c, its gradient and time derivative from :mod:`mintex.threat`
 at the predicted states, and dH/dtau either from autograd (the paper's way) or by
-the chain rule from forward-mode derivatives (the ``fast`` preset).
+the chain rule from forward-mode derivatives (the ``fast`` preset,
+:func:`mintex.pmp.hamiltonian_rate`).
 
 - :func:`paper_weights`: Table I of the paper (``mintex/data/paper_results.json``),
   w_L2 = 0 for time-varying fields; the paper gives no weight for L10 (unit default).
 - :func:`pmp_terms`: named L1-L10 from (tau, tf, x, psi, p) and their tau-derivatives.
 - :func:`weighted_sum`: the weighted total (weighting happens only here).
-- :func:`workspace_penalty` / :func:`workspace_excess`: how far collocation points
-  lie outside the workspace box (a constraint of the problem, not a PMP condition;
-  the paper has no such term).
+- :func:`workspace_penalty`: the mean squared distance of collocation points outside
+  the workspace box (:func:`mintex.pmp.box_excess`; a constraint of the problem, not a
+  PMP condition; the paper has no such term).
 - :class:`Annealer`: the learning-rate annealing of the paper (Wang et al. 2021, as used
   by Bischof and Kraus 2021), lambda_k <- alpha lambda_k + (1 - alpha) max|grad L_ref| / mean|grad L_k|.
 """
@@ -22,6 +23,7 @@ from __future__ import annotations
 import torch
 
 from mintex import threat
+from mintex.pmp import box_excess, hamiltonian_rate
 from mintex.presets import paper_results
 from mintex.problem import Problem
 from mintex.residuals import residual_terms
@@ -48,9 +50,8 @@ def pmp_terms(problem: Problem, tau, tf, x1, x2, psi, p1, p2, dx1, dx2, dp1, dp2
     t = tau * tf  # (..., N) physical time at the samples
     c, c1, c2, ct = threat.derivatives(f, x1, x2, t)
     if dH is None:
-        cos, sin = torch.cos(psi), torch.sin(psi)
-        dH = c1 * dx1 + c2 * dx2 + tf * ct + v * (
-            dp1 * cos + dp2 * sin + (-p1 * sin + p2 * cos) * dpsi)
+        dH = hamiltonian_rate(speed=v, tf=tf, c1=c1, c2=c2, ct=ct, dx1=dx1, dx2=dx2, p1=p1, p2=p2,
+                              dp1=dp1, dp2=dp2, dpsi=dpsi, u1=torch.cos(psi), u2=torch.sin(psi))
     x0 = torch.as_tensor(problem.x0, dtype=x1.dtype, device=x1.device)
     xf = torch.as_tensor(problem.xf, dtype=x1.dtype, device=x1.device)
     return residual_terms(lam=problem.lam, speed=v, time_varying=f.time_varying, tau=tau, tf=tf,
@@ -67,26 +68,11 @@ def weighted_sum(terms: dict[str, torch.Tensor], weights: dict[str, float]) -> t
     return total
 
 
-def workspace_excess(problem: Problem, x1, x2, margin: float = 0.0):
-    """Per point (..., N): distance outside the workspace box shrunk by ``margin`` per side
-    (per coordinate relu(a + margin - x) + relu(x - b + margin); 0 inside)."""
-    (a, b), (c, d) = problem.workspace
-    r = torch.relu
-    e1 = r(a + margin - x1) + r(x1 - (b - margin))
-    e2 = r(c + margin - x2) + r(x2 - (d - margin))
-    return e1, e2
-
-
 def workspace_penalty(problem: Problem, x1, x2, margin: float = 0.0):
-    """mean over the points of excess_1^2 + excess_2^2 (m^2), reduced over the last axis (..., N) -> (...)."""
-    e1, e2 = workspace_excess(problem, x1, x2, margin)
+    """mean over the points of excess_1^2 + excess_2^2 (m^2) outside the box shrunk by ``margin``
+    (:func:`mintex.pmp.box_excess`), reduced over the last axis (..., N) -> (...)."""
+    e1, e2 = box_excess(problem.workspace, x1, x2, margin)
     return (e1 ** 2 + e2 ** 2).mean(-1)
-
-
-def workspace_excursion(problem: Problem, x1, x2):
-    """Largest distance (m) of the points outside the box, over the last axis: (..., N) -> (...)."""
-    e1, e2 = workspace_excess(problem, x1, x2)
-    return torch.sqrt(e1 ** 2 + e2 ** 2).amax(-1)
 
 
 class Annealer:

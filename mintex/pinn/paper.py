@@ -10,7 +10,8 @@ this preset does, and "ours" where the paper is silent.
 The tau-derivatives are forward-mode tangents through the layers (``derivatives =
 'tangent'``, the default) or ``torch.autograd.grad`` as in the paper (``'autograd'``);
 both compute the same exact derivatives (dH/dtau by the chain rule in the first case),
-the first in one pass instead of five.  Options: :class:`PaperConfig`.
+the first in one pass instead of five.  Checkpoints (``checkpoints``): the networks' answer
+every ``checkpoint_every`` epochs.  Options: :class:`PaperConfig`.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import torch
 from torch import nn
 
 from mintex import threat
-from mintex.pinn.common import TrainResult, device_of, floats, sample, write_curve
+from mintex.pinn.common import TrainResult, device_of, floats, sample, trajectory_of, write_curve
 from mintex.pinn.losses import (
     TERM_NAMES,
     Annealer,
@@ -33,6 +34,8 @@ from mintex.pinn.losses import (
 )
 from mintex.pinn.networks import CostateNet, StateNet, mlp_tangent
 from mintex.problem import Problem
+from mintex.residuals import hamiltonian
+from mintex.trajectory import CheckpointRecorder
 
 
 @dataclass
@@ -66,6 +69,8 @@ class PaperConfig:
     threads: int = 1  # torch CPU threads while training (restored after)
     w_workspace: float = 0.0  # weight of the workspace-box penalty; 0 = off, as in the paper (it has none)
     workspace_margin: float = 0.03  # m: the penalty acts from this far inside the box edges
+    checkpoints: bool = True  # record intermediate answers (SolverOutput.checkpoints); off: none made
+    checkpoint_every: int = 500  # epochs between checkpoints (0 = none)
 
 
 class PaperModel(nn.Module):
@@ -125,7 +130,7 @@ def paper_terms(problem: Problem, model: PaperModel, tau, derivatives: str = "ta
         return torch.autograd.grad(y.sum(), tau, create_graph=True)[0][:, 0]
 
     c = threat.value(problem.field, x1, x2, tau[:, 0] * tf)
-    H = problem.lam + c + problem.speed * (p1 * torch.cos(psi) + p2 * torch.sin(psi))
+    H = hamiltonian(problem.lam, problem.speed, c, p1, p2, psi)
     terms = pmp_terms(problem, tau[:, 0], tf, x1, x2, psi, p1, p2, d(x1), d(x2), d(p1), d(p2), dH=d(H))
     return terms, (x1, x2, psi, p1, p2, tf)
 
@@ -147,6 +152,7 @@ def train_paper(problem: Problem, cfg: PaperConfig) -> TrainResult:
     if cfg.derivatives == "autograd":
         tau.requires_grad_(True)
     history, converged, epoch, t0, w = [], False, 0, time.perf_counter(), weights
+    rec = CheckpointRecorder(cfg.checkpoints and cfg.checkpoint_every > 0)
     for epoch in range(1, cfg.epochs + 1):
         if epoch == cfg.decay_epoch + 1:
             for g in opt.param_groups:
@@ -167,10 +173,12 @@ def train_paper(problem: Problem, cfg: PaperConfig) -> TrainResult:
         if max(row[k] for k in checked) < cfg.tol:
             converged = True
             break
+        if rec.enabled and epoch % cfg.checkpoint_every == 0 and epoch < cfg.epochs:
+            rec.add(f"epoch {epoch}", lambda: trajectory_of(model, cfg.n_out, dtype, dev))
     train_time = time.perf_counter() - t0
     write_curve(cfg.curve, history)
     res = sample(model, cfg.n_out, dtype, dev)
     terms, _ = paper_terms(problem, model, tau, cfg.derivatives)
     info = {"weights": dict(w), "lr_decay": decay, "annealed": bool(annealer)}
     return TrainResult(*res, epochs=epoch, converged=converged, train_time_s=train_time,
-                       terms=floats(terms), history=history, info=info)
+                       terms=floats(terms), history=history, info=info, checkpoints=rec.checkpoints)

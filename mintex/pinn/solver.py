@@ -19,6 +19,7 @@ from mintex.trajectory import SolverOutput, Trajectory
 
 class _PerPairNetwork(Solver):
     handles = ("static", "time_varying")
+    seed_option = "seed"  # torch seed of each training (mintex.solvers.Solver)
     requires = ("torch",)
     method = "pinn"
 
@@ -58,12 +59,13 @@ class _PerPairNetwork(Solver):
         else:
             msg = f"trained ({res.epochs} optimizer steps)"
         info = {"train_time_s": res.train_time_s, "converged": res.converged, "terms": res.terms, **res.info}
-        return SolverOutput("ok", msg, traj, iterations=res.epochs, info=info)
+        return SolverOutput("ok", msg, traj, iterations=res.epochs, info=info, checkpoints=res.checkpoints)
 
 
 @register
 class PinnSolver(_PerPairNetwork):
     name = "pinn"
+    order, plot_rank = 4, 2  # ranks: see mintex.solvers.Solver
     presets = ("fast", "paper", "smoke")
     description = ("PINN trained per pair on the PMP conditions L1-L10, every parameter by that loss "
                    "(fast: ours; paper: the seed paper's recipe with annealing)")
@@ -72,6 +74,7 @@ class PinnSolver(_PerPairNetwork):
 @register
 class NeuralDirectSolver(_PerPairNetwork):
     name = "neural-direct"
+    order = 6  # ranks: see mintex.solvers.Solver
     method = "neural-direct"
     presets = ("default", "smoke")
     description = ("direct method with a neural path: minimizes the exposure J over the network path, "

@@ -1,0 +1,136 @@
+"""Co-state shooting on the full PMP system, on static and time-varying fields alike.
+
+The unknowns are z = (p1(0), p2(0), tf); from x(0) = start and p(0) the system
+
+    x' = v (cos psi, sin psi),  p' = -grad c(x, t),  J' = lam + c,  psi = atan2(-p2, -p1)
+
+is integrated to tf, and the residual is (x(tf) - goal, H(tf) scaled to metres) with
+H = lam + c - v |p|.  It holds on static and time-varying fields alike (on static ones
+H is constant along an extremal, so H(tf) = 0 is H = 0 throughout).
+
+- :class:`CostateSystem`: :meth:`~CostateSystem.endpoint` (residuals and Jacobians of rows of z)
+  and :meth:`~CostateSystem.trajectory` (the returned path with co-states), on the ODE of
+  :class:`baselines._shooting.ode.CostateODE`; ``pinn-shooting`` polishes its guess on them
+  (:func:`baselines._shooting.newton.polish`);
+- :class:`CostateShooting`: ``shooting-scipy``'s method on time-varying fields (candidates from a
+  sweep of p(0) directions and norms, then the interior search).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from baselines._shooting.heading_sweep import Candidates, close_approaches
+from baselines._shooting.ode import CostateODE, stacked_paths
+from mintex import threat
+from mintex.pmp import costate_hamiltonian, costate_velocity
+from mintex.problem import Problem
+from mintex.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from baselines.shooting_scipy import ShootingOptions
+
+
+class CostateSystem:
+    """The co-state shooting conditions of one field, for any endpoint pair ``problem`` of it."""
+
+    def __init__(self, problem: Problem):
+        self.ode = CostateODE(problem)  # compiled once per field
+
+    def r0(self, problem):
+        """|p(0)| of H(0) = 0: (lam + c(x0, 0)) / v."""
+        c0 = float(threat.value(problem.field, problem.x0[0], problem.x0[1], 0.0))
+        return (problem.lam + c0) / problem.speed
+
+    def _h_scale(self, problem):
+        return problem.distance / (problem.speed * self.r0(problem))
+
+    def endpoint(self, problem, z, rtol, h=1e-6):
+        """Residuals (n, 3) (x(tf) - goal, H(tf) scaled to metres), Jacobians (n, 3, 3) and costs
+        J(tf) (n,) for the rows z = (p1(0), p2(0), tf): forward differences of relative step ``h``
+        in p(0), the exact time derivative for tf.  NaN where the integration fails."""
+        n, v, f = z.shape[0], problem.speed, problem.field
+        p0 = z[:, :2]
+        hs = h * np.maximum(np.linalg.norm(p0, axis=1), 1e-3)
+        stack = np.concatenate([p0, p0 + np.column_stack([hs, 0 * hs]), p0 + np.column_stack([0 * hs, hs])])
+        tf = z[:, 2]
+        tu, inv = np.unique(tf, return_inverse=True)
+        sol = self.ode.at(problem).integrate(stack, tu[-1], rtol, t_eval=tu)
+        if not sol.success or sol.y.shape[1] != tu.size:
+            return np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan), np.full(n, np.nan)
+        y = sol.y[:, inv].reshape(5, 3 * n, n)
+        ar = np.arange(n)
+        sc = self._h_scale(problem)
+
+        def resid(s):  # (5, n) states at tf -> (n, 3)
+            c = threat.value(f, s[0], s[1], tf)
+            ham = costate_hamiltonian(problem.lam, v, c, s[2], s[3])
+            return np.column_stack([s[0] - problem.xf[0], s[1] - problem.xf[1], sc * ham])
+
+        base = y[:, ar, ar]
+        r = resid(base)
+        jac = np.empty((n, 3, 3))
+        jac[:, :, 0] = (resid(y[:, n + ar, ar]) - r) / hs[:, None]
+        jac[:, :, 1] = (resid(y[:, 2 * n + ar, ar]) - r) / hs[:, None]
+        jac[:, 0, 2], jac[:, 1, 2] = costate_velocity(v, base[2], base[3])
+        jac[:, 2, 2] = sc * threat.time_derivative(f, base[0], base[1], tf)
+        return r, jac, base[4]
+
+    def trajectory(self, problem, z, rtol, n_out) -> tuple[Trajectory, float]:
+        """The extremal of z = (p1(0), p2(0), tf) at ``n_out`` uniform times, with its co-states, and its cost."""
+        t = np.linspace(0.0, z[2], n_out)
+        sol = self.ode.at(problem).integrate(z[:2], z[2], rtol, t_eval=t)
+        x, p = sol.y[:2].T, sol.y[2:4].T
+        return Trajectory(sol.t, x, np.arctan2(-p[:, 1], -p[:, 0]), p), float(sol.y[4, -1])
+
+
+class CostateShooting(CostateSystem):
+    """p(0), tf shooting on the full state/co-state system (time-varying fields): the methods the
+    interior search (:func:`baselines._shooting.interior.interior_extremal`) calls; the endpoint
+    residuals and the returned trajectory are :class:`CostateSystem`'s."""
+
+    def __init__(self, problem: Problem, opt: ShootingOptions):
+        super().__init__(problem)
+        self.opt = opt
+
+    def candidates(self, problem: Problem) -> Candidates:
+        o = self.opt
+        a = np.linspace(-np.pi, np.pi, o.headings, endpoint=False) + np.arctan2(*(problem.xf - problem.x0)[::-1])
+        r0 = self.r0(problem)
+        t_end = o.horizon * problem.distance / problem.speed
+        tg = np.linspace(0.0, t_end, 600)
+        radii = np.array(o.radii, float) * r0
+        aa, rr = np.meshgrid(a, radii)  # (R, A)
+        p0 = -np.column_stack([(rr * np.cos(aa)).ravel(), (rr * np.sin(aa)).ravel()])
+        sol = self.ode.at(problem).integrate(p0, t_end, 1e-6, t_eval=tg)
+        if not sol.success:
+            return Candidates(np.empty(0), np.empty(0), np.empty(0), np.empty(0))
+        y = sol.y.reshape(5, len(radii), len(a), -1)
+        parts = [close_approaches(sol.t, y[0, i], y[1, i], problem.xf, a, o.near * problem.distance,
+                                  o.max_candidates, extra=np.full(len(a), radii[i])) for i in range(len(radii))]
+        miss = np.concatenate([c.miss for c in parts])
+        order = np.argsort(miss, kind="stable")[:o.max_candidates]
+        cat = [np.concatenate([getattr(c, k) for c in parts])[order] for k in ("psi0", "t", "miss", "extra")]
+        return Candidates(*cat)
+
+    def start(self, cands: Candidates):
+        return np.column_stack([-cands.extra * np.cos(cands.psi0), -cands.extra * np.sin(cands.psi0), cands.t])
+
+    def step_limit(self, z):
+        pn = np.linalg.norm(z[:, :2], axis=1)
+        return np.column_stack([0.3 * pn, 0.3 * pn, 0.5 * z[:, 2]])
+
+    def same(self, a, b):
+        return np.linalg.norm(a[:2] - b[:2]) < 1e-5 * max(1.0, np.linalg.norm(a[:2])) and \
+            abs(a[2] - b[2]) < 1e-5 * max(1.0, a[2])
+
+    def paths(self, problem, z, rtol, n=201):
+        """[(x samples (n, 2), cost)] of the extremals z (one stacked integration)."""
+        sol = self.ode.at(problem).integrate(z[:, :2], z[:, 2].max(), rtol, dense=True)
+        return stacked_paths(sol, z[:, 2], 5, n)
+
+    def multiple_shooting(self, problem: Problem):
+        """None: the graph-seeded multiple shooting is a static-field construction."""
+        return None

@@ -1,0 +1,225 @@
+"""psi0, tf shooting on the reduced heading ODE of a static field, and its grid seed.
+
+- :class:`StaticShooting`: candidates from the heading sweep (:mod:`baselines._shooting.heading_sweep`),
+  the shooting residual x(tf) - goal with its Jacobian, the graph-seeded multiple shooting, and
+  the returned extremal with its co-states;
+- :class:`GraphSeed`: Dijkstra on a grid of the workspace, the global guess of the optimal path.
+
+The method is described in docs/shooting.md (``shooting-scipy``, static fields).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from baselines._shooting.heading_sweep import Candidates, heading_sweep
+from baselines._shooting.ode import HeadingODE, stacked_paths, static_costates
+from mintex import threat
+from mintex.pmp import velocity
+from mintex.problem import Problem
+from mintex.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from baselines.shooting_scipy import ShootingOptions
+
+
+class GraphSeed:
+    """A cheap global guess of the optimal path: Dijkstra on a 16-connected grid of the
+    workspace (edge weight = length x (lam + c at the edge midpoint) / v), built once
+    per field.  Its initial direction centres a dense local heading fan, which finds
+    the extremals that thread narrow gaps between peaks: there the endpoint is so
+    sensitive to psi0 (~1e3 m/rad on the paper field) that a uniform sweep of the
+    whole circle steps right over them.  Its path also seeds the multiple shooting, and its
+    cost bounds the wall-arc search."""
+
+    OFFSETS = [(1, 0), (0, 1), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1)]
+
+    def __init__(self, problem: Problem, n: int = 81):
+        from scipy.sparse import coo_matrix
+
+        (a, b), (c, d) = problem.workspace
+        self.n, self.problem = n, problem
+        self.g1, self.g2 = np.linspace(a, b, n), np.linspace(c, d, n)
+        self.h = min(self.g1[1] - self.g1[0], self.g2[1] - self.g2[0])
+        idx = np.arange(n * n).reshape(n, n)  # [i, j] -> node of (g1[i], g2[j])
+        rows, cols, w = [], [], []
+        for di, dj in self.OFFSETS:
+            i0, i1 = max(0, -di), n - max(0, di)
+            j0, j1 = max(0, -dj), n - max(0, dj)
+            src = idx[i0:i1, j0:j1]
+            dst = idx[i0 + di:i1 + di, j0 + dj:j1 + dj]
+            p1 = self.nodes(src.ravel())
+            p2 = self.nodes(dst.ravel())
+            mid = 0.5 * (p1 + p2)
+            cost = (problem.lam + threat.value(problem.field, mid[:, 0], mid[:, 1], 0.0)) * \
+                np.linalg.norm(p2 - p1, axis=1) / problem.speed
+            rows += [src.ravel(), dst.ravel()]
+            cols += [dst.ravel(), src.ravel()]
+            w += [cost, cost]
+        self.graph = coo_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))),
+                                shape=(n * n, n * n)).tocsr()
+
+    def nodes(self, k):
+        k = np.asarray(k)
+        return np.column_stack([self.g1[k // self.n], self.g2[k % self.n]])
+
+    def nearest(self, x) -> int:
+        i = int(np.clip(np.rint((x[0] - self.g1[0]) / (self.g1[1] - self.g1[0])), 0, self.n - 1))
+        j = int(np.clip(np.rint((x[1] - self.g2[0]) / (self.g2[1] - self.g2[0])), 0, self.n - 1))
+        return i * self.n + j
+
+    def path(self, start, goal) -> np.ndarray:
+        """The grid's least-cost polyline from start to goal, (k, 2)."""
+        from scipy.sparse.csgraph import dijkstra
+
+        s, g = self.nearest(start), self.nearest(goal)
+        _, pred = dijkstra(self.graph, indices=s, return_predecessors=True)
+        chain = [g]
+        while chain[-1] != s and pred[chain[-1]] >= 0:
+            chain.append(int(pred[chain[-1]]))
+        pts = self.nodes(np.array(chain[::-1]))
+        return np.vstack([np.asarray(start, float), pts[1:-1], np.asarray(goal, float)])
+
+    def heading(self, start, goal, lookahead: float = 3.0) -> float:
+        """Initial direction of the grid path: towards its point ``lookahead`` cells along."""
+        pts = self.path(start, goal)
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+        target = np.array([np.interp(min(lookahead * self.h, arc[-1]), arc, pts[:, i]) for i in range(2)])
+        return float(np.arctan2(*(target - np.asarray(start, float))[::-1]))
+
+
+def _wrap(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+class StaticShooting:
+    """psi0, tf shooting on the reduced heading ODE (static fields): the methods the interior
+    search (:func:`baselines._shooting.interior.interior_extremal`) calls, each for one
+    endpoint pair ``problem`` of the field the object was built for."""
+
+    def __init__(self, problem: Problem, opt: ShootingOptions):
+        self.opt = opt
+        self.ode = HeadingODE(problem)  # compiled once per field
+        self.graph = GraphSeed(problem, opt.graph_grid) if opt.graph_grid > 1 else None
+
+    def candidates(self, problem: Problem) -> Candidates:
+        o, ode = self.opt, self.ode.at(problem)
+        full = heading_sweep(ode, o.headings, o.horizon, 1e-6, o.near, o.max_candidates, depth=o.sweep_depth)
+        if self.graph is None or o.fan_rays < 2:
+            return full
+        centre = self.graph.heading(problem.x0, problem.xf)
+        local = heading_sweep(ode, o.fan_rays, o.horizon, 1e-6, o.near, o.max_candidates,
+                              depth=o.fan_depth, max_rays=o.fan_max_rays, fan=(centre, o.fan_width))
+        k = min(local.psi0.size, max(1, o.max_candidates // 2))  # half the slots to the graph-guided fan
+        rest = o.max_candidates - k
+        return Candidates(*(np.concatenate([getattr(local, f)[:k], getattr(full, f)[:rest]])
+                            for f in ("psi0", "t", "miss")))
+
+    def endpoint(self, problem, z, rtol, h=1e-6):
+        """Residuals and Jacobians for z = (psi0, tf) rows; aux = cost J(tf)."""
+        n, v = z.shape[0], problem.speed
+        tu, inv = np.unique(z[:, 1], return_inverse=True)
+        sol = self.ode.at(problem).integrate(np.concatenate([z[:, 0], z[:, 0] + h]), tu[-1], rtol, t_eval=tu)
+        if not sol.success or sol.y.shape[1] != tu.size:
+            return np.full((n, 2), np.nan), np.full((n, 2, 2), np.nan), np.full(n, np.nan)
+        y = sol.y[:, inv].reshape(4, 2 * n, n)
+        ar = np.arange(n)
+        base, pert = y[:, ar, ar], y[:, n + ar, ar]  # (4, n)
+        r = (base[:2] - problem.xf[:, None]).T
+        jac = np.empty((n, 2, 2))
+        jac[:, :, 0] = ((pert[:2] - base[:2]) / h).T
+        jac[:, 0, 1], jac[:, 1, 1] = velocity(v, base[2])
+        return r, jac, base[3]
+
+    def start(self, cands: Candidates):
+        return np.column_stack([cands.psi0, cands.t])
+
+    def multiple_shooting(self, problem: Problem):
+        """Multiple shooting seeded by the grid's least-cost path: ``segments`` arcs of equal
+        duration tf/K from nodes (x_j, psi_j); unknowns psi_0, (x_j, psi_j) for j >= 1 and tf;
+        conditions: each arc ends on the next node (position and heading) and the last on the
+        goal.  Splitting the path tames the sensitivity of x(tf) to psi0 (often 1e3-1e4 m/rad
+        on the paper field) that defeats single shooting.  Returns (psi0, tf) or None."""
+        from scipy.optimize import least_squares
+
+        o, K = self.opt, self.opt.segments
+        if self.graph is None or K < 2:
+            return None
+        ode = self.ode.at(problem)
+        path = self.graph.path(problem.x0, problem.xf)
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+        s = np.linspace(0.0, arc[-1], 4 * K + 1)
+        pts = np.column_stack([np.interp(s, arc, path[:, i]) for i in range(2)])
+        head = np.arctan2(*np.gradient(pts, axis=0).T[::-1])
+        nodes, heads = pts[::4][:K], np.unwrap(head[::4][:K])
+        z0 = np.concatenate([[heads[0]], np.column_stack([nodes[1:], heads[1:]]).ravel(),
+                             [arc[-1] / problem.speed]])
+        x0, goal = problem.x0, problem.xf
+
+        def unpack(z):
+            y0 = np.empty((4, K))
+            y0[:2, 0], y0[2, 0] = x0, z[0]
+            rest = z[1:-1].reshape(K - 1, 3)
+            y0[:2, 1:], y0[2, 1:] = rest[:, :2].T, rest[:, 2]
+            y0[3] = 0.0
+            return y0, z[-1]
+
+        n, h = z0.size, 1e-7
+
+        def resid(y0, end):
+            r = [end[:2, :-1] - y0[:2, 1:], _wrap(end[2, :-1] - y0[2, 1:])[None, :]]
+            return np.concatenate([np.vstack(r).T.ravel(), end[:2, -1] - goal])
+
+        cache: dict = {}
+
+        def evaluate(z):
+            """Residual and Jacobian together: the base arcs and one perturbed copy per
+            unknown but tf go in one stacked integration; d/dtf of an arc's end is f(end)/K."""
+            key = tuple(z)
+            if key in cache:
+                return cache[key]
+            y0, tf = unpack(z)
+            if not tf > 0:
+                return np.full(n, 1e3), np.eye(n)
+            ys = [y0] + [unpack(z + h * np.eye(n)[l])[0] for l in range(n - 1)]
+            sol = ode.integrate_from(np.concatenate(ys, axis=1), tf / K, o.newton_rtol)
+            if not sol.success:
+                return np.full(n, 1e3), np.eye(n)
+            ends = sol.y[:, -1].reshape(4, n, K)  # (state, copy, arc)
+            r = resid(y0, ends[:, 0])
+            jac = np.empty((n, n))
+            for l in range(n - 1):
+                jac[:, l] = (resid(ys[l + 1], ends[:, l + 1]) - r) / h
+            dend = ode.rhs(0.0, ends[:, 0].ravel()).reshape(4, K) / K
+            jac[:, -1] = resid(y0, ends[:, 0] + dend) - r
+            cache.clear()
+            cache[key] = (r, jac)
+            return r, jac
+
+        try:
+            ls = least_squares(lambda z: evaluate(z)[0], z0, jac=lambda z: evaluate(z)[1], method="lm",
+                               max_nfev=o.ms_iter, xtol=1e-12, ftol=1e-12)
+        except Exception:  # noqa: BLE001 - a failed seed is just no candidate
+            return None
+        if not np.all(np.isfinite(ls.fun)) or np.abs(ls.fun).max() > o.newton_tol:
+            return None
+        return np.array([ls.x[0], ls.x[-1]])
+
+    def step_limit(self, z):
+        return np.column_stack([np.full(len(z), 0.3), 0.5 * z[:, 1]])
+
+    def same(self, a, b):
+        return abs(_wrap(a[0] - b[0])) < 1e-5 and abs(a[1] - b[1]) < 1e-5 * max(1.0, a[1])
+
+    def paths(self, problem, z, rtol, n=201):
+        """[(x samples (n, 2), cost)] of the extremals z (one stacked integration)."""
+        sol = self.ode.at(problem).integrate(z[:, 0], z[:, 1].max(), rtol, dense=True)
+        return stacked_paths(sol, z[:, 1], 4, n)
+
+    def trajectory(self, problem, z, rtol, n_out) -> tuple[Trajectory, float]:
+        t = np.linspace(0.0, z[1], n_out)
+        sol = self.ode.at(problem).integrate(z[0], z[1], rtol, t_eval=t)
+        x, psi, cost = sol.y[:2].T, sol.y[2], float(sol.y[3, -1])
+        return Trajectory(sol.t, x, psi, static_costates(problem, x, psi)), cost

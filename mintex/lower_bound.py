@@ -1,0 +1,218 @@
+"""A certified lower bound J* >= LB of the optimal cost on a static field, from a fast-marching value.
+
+Why it holds (docs/classical.md, "The lower bound", has the full argument).  At constant speed v
+the cost of a path is J = int (lam + c(x))/v ds.  If phi is Lipschitz on the workspace box and, at
+every point x of the box, phi's local slope in every direction is at most rho(x) = (lam + c(x))/v,
+then along any path in the box d phi <= rho ds, so J >= phi(start) - phi(goal) for every path from
+start to goal, and so for the optimum.  phi is built from the fast-marching value T (cost-to-go to
+the goal, :mod:`mintex.eikonal`) on the n x n grid:
+
+1. T_I, the piecewise-linear interpolant of T on a triangulation of the grid (each square split by
+   the diagonal that suits it better, :func:`triangle_ratios`); on triangle K its gradient g_K is
+   constant.
+2. A rigorous lower bound rho_K of rho on K: c >= (least vertex value) - M_K d^2 / 8, with d the
+   square's diagonal and M_K a bound of the Hessian norm of c on the square (:func:`hessian_bound`,
+   from the Gaussian form of each peak), and never below the field's own floor.
+3. The ratio r_K = min(1, rho_K / |g_K|).  phi = F(T_I), with F' on each bin of values of T at most
+   every r_K whose triangle's values meet that bin (:func:`level_scaling`): then phi's slope on K
+   is at most r_K |g_K| <= rho_K <= rho.
+
+Any T gives a valid bound; a better T gives a tighter one.  Where the grid's T is too steep (its
+triangles have r_K < 1) :func:`lower_bound` can lower the slowness there by r_K and march again
+(``iterations``), then keeps the largest bound found.  Only static fields are covered; paths are
+those inside the workspace box (the evaluator's tolerance lets a replay leave it by ``miss_tol``).
+
+    lb = lower_bound(problem, tt, iterations=1)   # lb.value <= J*; tt from eikonal.travel_time
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from mintex import eikonal, threat
+from mintex.problem import Field, Problem
+
+TAIL_T = 80.0  # t = d^T L d beyond which a peak's Hessian bound is the constant 80 exp(-40)
+
+
+@dataclass
+class LowerBound:
+    """J* >= ``value`` (the problem's units) and how it was found."""
+
+    value: float
+    ratio_min: float | None  # least r_K of the grid that gave ``value`` (None: the straight-line bound won)
+    grid: int  # n of the n x n fast-marching grid
+    iterations: int  # slowness corrections tried
+    seconds: float  # wall time of the bound (a fast marching passed in as ``tt`` not included)
+
+
+def _hessian_factor(t_lo: np.ndarray) -> np.ndarray:
+    """sup over t >= t_lo of max(t, 1) exp(-t/2) (peaked at t = 0 and at t = 2)."""
+    e = np.exp(-0.5 * t_lo)
+    return np.where(t_lo <= 1.0, np.maximum(e, 2.0 / np.e), np.where(t_lo <= 2.0, 2.0 / np.e, t_lo * e))
+
+
+def hessian_bound(field: Field, q1: np.ndarray, q2: np.ndarray, radius: float) -> np.ndarray:
+    """A bound of ||Hess c|| (spectral norm) on the discs of ``radius`` about the points (q1, q2).
+
+    A peak a g with g = exp(-t/2), t = d^T L d, d = x - centre, has Hessian a g (L d d^T L - L); both
+    terms are positive semi-definite, so its norm is at most |a| g max(|L d|^2, ||L||) <=
+    |a| lmax exp(-t/2) max(t, 1) (|L d|^2 <= lmax t, lmax the largest eigenvalue of L).  On the
+    disc sqrt(t) >= sqrt(t(q)) - sqrt(lmax) radius, and the bound is summed over the peaks."""
+    if field.time_varying:
+        raise ValueError("field.kind = time_varying: the lower bound covers static fields only")
+    q1, q2 = np.broadcast_arrays(np.asarray(q1, float), np.asarray(q2, float))
+    total = np.zeros(q1.shape)
+    for r in field.rbf:
+        lam = np.asarray(r.Lambda, float)
+        lmax = float(np.linalg.eigvalsh(lam).max())
+        weight = abs(field.scale * r.a0) * lmax
+        d1, d2 = q1 - r.center[0], q2 - r.center[1]
+        t = lam[0, 0] * d1 * d1 + 2.0 * lam[0, 1] * d1 * d2 + lam[1, 1] * d2 * d2
+        # Far from the peak (t_lo >= TAIL_T) the factor is at most its value at TAIL_T (it falls
+        # beyond t = 2): that constant, instead of an exp per point.
+        near = t < (np.sqrt(TAIL_T) + np.sqrt(lmax) * radius) ** 2
+        root = np.maximum(np.sqrt(np.maximum(t[near], 0.0)) - np.sqrt(lmax) * radius, 0.0)
+        total += weight * TAIL_T * np.exp(-0.5 * TAIL_T)
+        total[near] += weight * (_hessian_factor(root * root) - TAIL_T * np.exp(-0.5 * TAIL_T))
+    return total
+
+
+def triangle_rates(problem: Problem, g1: np.ndarray, g2: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(4, n2-1, n1-1): rho_K, a lower bound of (lam + c)/v on each square's triangles ABC, DCB,
+    ABD, ACD (corners as in :func:`triangle_ratios`), from c on the grid (n2, n1).
+
+    c >= I c - M R^2 / 2 on a triangle, I c the linear interpolant of its vertex values, M a bound
+    of ||Hess c|| on it and R = d / 2 its circumradius (d the square's diagonal; the square's
+    circumscribed disc holds both of its triangles); so c >= (least vertex value) - M d^2 / 8, and
+    never below the field's floor."""
+    h1, h2 = g1[1] - g1[0], g2[1] - g2[0]
+    q1, q2 = np.meshgrid(0.5 * (g1[1:] + g1[:-1]), 0.5 * (g2[1:] + g2[:-1]))
+    slack = hessian_bound(problem.field, q1, q2, 0.5 * np.hypot(h1, h2)) * (h1 * h1 + h2 * h2) / 8.0
+    floor = problem.field.lower_bound()
+    cA, cB, cC, cD = c[:-1, :-1], c[:-1, 1:], c[1:, :-1], c[1:, 1:]
+    corners = ((cA, cB, cC), (cD, cC, cB), (cA, cB, cD), (cA, cC, cD))
+    return np.stack([(problem.lam + np.maximum(np.minimum(np.minimum(x, y), z) - slack, floor))
+                     / problem.speed for x, y, z in corners])
+
+
+def _ratio(gx, gy, rate):
+    """min(1, rate / |g|) (1 where g = 0)."""
+    norm = np.hypot(gx, gy)
+    return np.where(norm > rate, rate / np.maximum(norm, 1e-300), 1.0)
+
+
+def triangle_ratios(T: np.ndarray, g1, g2, rates: np.ndarray):
+    """The triangulation and its ratios r_K, for T on the grid (n2, n1) and :func:`triangle_rates`.
+
+    Square (j, i) has corners A = [j, i], B = [j, i+1], C = [j+1, i], D = [j+1, i+1].  Split by the
+    diagonal B-C its triangles are ABC and DCB, by A-D they are ABD and ACD; each square takes the
+    split whose worse triangle has the larger ratio.  Returns (main, ratio, lo, hi): ``main`` (n2-1,
+    n1-1) is True where the square is split by A-D; ``ratio``, ``lo``, ``hi`` (2, n2-1, n1-1) are
+    r_K and the least and largest vertex value of T of the square's two triangles."""
+    h1, h2 = g1[1] - g1[0], g2[1] - g2[0]
+    A, B, C, D = T[:-1, :-1], T[:-1, 1:], T[1:, :-1], T[1:, 1:]
+    bx, ux, ly, ry = (B - A) / h1, (D - C) / h1, (C - A) / h2, (D - B) / h2  # bottom, top, left, right
+    anti = (_ratio(bx, ly, rates[0]), _ratio(ux, ry, rates[1]))
+    main_r = (_ratio(bx, ry, rates[2]), _ratio(ux, ly, rates[3]))
+    main = np.minimum(*main_r) > np.minimum(*anti)
+    ratio = np.stack([np.where(main, main_r[0], anti[0]), np.where(main, main_r[1], anti[1])])
+    lo = np.stack([np.minimum(np.minimum(A, np.where(main, D, C)), B),
+                   np.minimum(np.minimum(np.where(main, A, B), C), D)])
+    hi = np.stack([np.maximum(np.maximum(A, np.where(main, D, C)), B),
+                   np.maximum(np.maximum(np.where(main, A, B), C), D)])
+    return main, ratio, lo, hi
+
+
+def level_scaling(ratio: np.ndarray, lo: np.ndarray, hi: np.ndarray, bins_per_range: int = 2):
+    """(edges, F): the piecewise-linear F with F(edges[0]) = 0 and, on each bin, F' = the least
+    ratio of the triangles whose closed value range [lo, hi] meets the bin (bins as wide as the
+    widest range over ``bins_per_range``, widened by a relative 1e-9 on both sides)."""
+    r, lo, hi = ratio.ravel(), lo.ravel(), hi.ravel()
+    t0 = float(lo.min())
+    width = max(float((hi - lo).max()) / bins_per_range, 1e-12 * max(1.0, abs(float(hi.max()))))
+    first = np.floor((lo - t0) / width - 1e-9).astype(np.int64).clip(0)
+    last = np.floor((hi - t0) / width + 1e-9).astype(np.int64)
+    slope = np.ones(int(last.max()) + 1)
+    for k in range(int((last - first).max()) + 1):
+        m = first + k <= last
+        np.minimum.at(slope, first[m] + k, r[m])
+    edges = t0 + width * np.arange(slope.size + 1)
+    return edges, np.concatenate([[0.0], np.cumsum(slope * width)])
+
+
+def interpolant(T: np.ndarray, g1, g2, main: np.ndarray, x) -> float:
+    """T_I(x): the triangulation's piecewise-linear interpolant at x (inside the grid)."""
+    u = float(np.clip((x[0] - g1[0]) / (g1[1] - g1[0]), 0.0, g1.size - 1))
+    w = float(np.clip((x[1] - g2[0]) / (g2[1] - g2[0]), 0.0, g2.size - 1))
+    i, j = min(int(u), g1.size - 2), min(int(w), g2.size - 2)
+    fu, fw = u - i, w - j
+    A, B, C, D = T[j, i], T[j, i + 1], T[j + 1, i], T[j + 1, i + 1]
+    if main[j, i]:
+        return A + fu * (B - A) + fw * (D - B) if fu >= fw else A + fw * (C - A) + fu * (D - C)
+    return A + fu * (B - A) + fw * (C - A) if fu + fw <= 1.0 else D + (1 - fu) * (C - D) + (1 - fw) * (B - D)
+
+
+def walls_raised(T: np.ndarray) -> np.ndarray:
+    """T with each edge row and column of the grid raised to the next row's values where those are
+    larger.  Where the best path rides a wall of the box the value has a square-root boundary layer
+    (its normal derivative vanishes like sqrt(distance)), and the first row of triangles is steeper
+    than the rate at the wall; lifting the edge flattens that row.  Any grid values give a valid bound."""
+    T = T.copy()
+    T[0, :] = np.maximum(T[0, :], T[1, :])
+    T[-1, :] = np.maximum(T[-1, :], T[-2, :])
+    T[:, 0] = np.maximum(T[:, 0], T[:, 1])
+    T[:, -1] = np.maximum(T[:, -1], T[:, -2])
+    return T
+
+
+def bound_from(problem: Problem, T: np.ndarray, g1, g2, rates: np.ndarray):
+    """(LB, ratio_min, ratio per square (n2-1, n1-1)) for one grid function T (walls raised)."""
+    T = walls_raised(T)
+    main, ratio, lo, hi = triangle_ratios(T, g1, g2, rates)
+    edges, F = level_scaling(ratio, lo, hi)
+    phi = [np.interp(interpolant(T, g1, g2, main, x), edges, F) for x in (problem.x0, problem.xf)]
+    return float(phi[0] - phi[1]), float(ratio.min()), ratio.min(axis=0)
+
+
+def straight_bound(problem: Problem) -> float:
+    """The trivial bound (lam + floor of c) |goal - start| / v."""
+    return (problem.lam + problem.field.lower_bound()) * problem.distance / problem.speed
+
+
+def lower_bound(problem: Problem, tt: eikonal.TravelTime | None = None, n: int = 601,
+                iterations: int = 1) -> LowerBound:
+    """J* >= LowerBound.value for a static field; ``tt`` is a fast-marching solution on the grid of
+    :func:`mintex.eikonal.grid_axes` (computed with ``n`` when None).  Each iteration multiplies the
+    slowness at every node by the least ratio of its squares and marches again."""
+    if problem.field.time_varying:
+        raise ValueError("field.kind = time_varying: the lower bound covers static fields only")
+    t_start = time.perf_counter()
+    if tt is None:
+        tt = eikonal.travel_time(problem, n)
+    n = tt.g1.size
+    (a, b), (c0, d) = problem.workspace
+    if (tt.g1[0], tt.g1[-1], tt.g2[0], tt.g2[-1]) != (a, b, c0, d) or tt.g2.size != n:
+        raise ValueError("travel time: its grid must be the n x n grid of the whole workspace")
+    X1, X2 = np.meshgrid(tt.g1, tt.g2)
+    c = threat.value(problem.field, X1, X2, 0.0)
+    rates = triangle_rates(problem, tt.g1, tt.g2, c)
+    best, best_ratio = straight_bound(problem), None
+    slowness, T = (problem.lam + c) / problem.speed, tt.T
+    for k in range(iterations + 1):
+        if k:
+            T = eikonal.travel_time(problem, n, slowness=slowness).T
+        value, rmin, per_square = bound_from(problem, T, tt.g1, tt.g2, rates)
+        if value > best:
+            best, best_ratio = value, rmin
+        node = np.ones_like(slowness)  # each node: the least ratio of its (up to four) squares
+        for sl in ((slice(None, -1), slice(None, -1)), (slice(None, -1), slice(1, None)),
+                   (slice(1, None), slice(None, -1)), (slice(1, None), slice(1, None))):
+            node[sl] = np.minimum(node[sl], per_square)
+        slowness = slowness * node
+    # Rounding: every step is a few float64 operations per value; 1e-12 relative covers them.
+    best -= 1e-12 * abs(best)
+    return LowerBound(best, best_ratio, n, iterations, time.perf_counter() - t_start)
