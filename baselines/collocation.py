@@ -1,6 +1,6 @@
 """`collocation`: direct Hermite-Simpson collocation with CasADi Opti + Ipopt, multi-start.
 
-The NLP (see :mod:`baselines._nlp`) is built once per field; every endpoint pair
+The NLP (see :mod:`mintex.baselines._nlp`) is built once per field; every endpoint pair
 only sets the start/goal parameters and an initial guess.  Each pair is solved
 from several guesses and the cheapest converged solution is returned:
 
@@ -80,7 +80,7 @@ class Collocation(Solver):
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
-        from baselines._nlp import Transcription
+        from mintex.baselines._nlp import Transcription
 
         self.cfg = self.check_options(self.preset, self.options)
         ipopt = {"max_iter": self.cfg.max_iter, "tol": self.cfg.tol}
@@ -99,7 +99,7 @@ class Collocation(Solver):
         return {"preset": self.preset, **asdict(self.cfg)}
 
     def solve(self, problem: Problem) -> SolverOutput:
-        from baselines import _nlp
+        from mintex.baselines import _nlp
 
         cfg = self.cfg
         tv = problem.field.time_varying

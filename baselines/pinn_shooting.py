@@ -4,7 +4,7 @@ The PINN of :mod:`mintex.pinn.recipes` is trained on the pair (preset ``fast`` o
 ``smoke``, the solver's preset); its p(0) and tf seed z = (p1(0), p2(0), tf), which
 ``scipy.optimize.least_squares`` (Levenberg-Marquardt) polishes on the full
 state/co-state shooting residual (x(tf) - goal, H(tf) scaled to metres; see
-:mod:`baselines._shooting.costate`), on static and time-varying fields alike.
+:mod:`mintex.baselines._shooting.costate`), on static and time-varying fields alike.
 The answer is the integrated extremal, with its co-states; it counts only when the
 residual is below ``tol`` and the path stays in the workspace box.  With
 ``guess=line`` no PINN is trained: the same LM starts from the flat-field straight
@@ -25,9 +25,9 @@ import re
 from dataclasses import dataclass
 
 import numpy as np
+from mintex.baselines._shooting.costate import CostateSystem
+from mintex.baselines._shooting.newton import polish
 
-from baselines._shooting.costate import CostateSystem
-from baselines._shooting.newton import polish
 from mintex import threat
 from mintex.evaluate import wall_clearance
 from mintex.options import OptionError, apply_options, check_at_least, check_choice

@@ -69,7 +69,7 @@ class Reference(Solver):
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
-        from baselines._nlp import Transcription
+        from mintex.baselines._nlp import Transcription
 
         self.cfg = self.check_options(self.preset, self.options)
         ipopt = {"max_iter": self.cfg.max_iter, "tol": self.cfg.tol}
@@ -83,8 +83,8 @@ class Reference(Solver):
 
     def solve(self, problem: Problem) -> SolverOutput:
         import numpy as np
+        from mintex.baselines import _nlp
 
-        from baselines import _nlp
         from mintex import eikonal
 
         cfg, tv = self.cfg, problem.field.time_varying

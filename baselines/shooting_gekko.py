@@ -18,7 +18,7 @@ The threat and the heading ODE are written once, in :mod:`mintex.threat` and
 :func:`mintex.pmp.heading_system`, which evaluate them on Gekko variables.
 
 Guesses (``seeds``): ``sweep`` (default) takes psi0, tf and the whole initial
-profile from the heading sweep of :mod:`baselines._shooting.heading_sweep`; ``uniform``
+profile from the heading sweep of :mod:`mintex.baselines._shooting.heading_sweep`; ``uniform``
 spreads ``guesses`` headings around the start-goal direction over a straight-line
 profile (closest to the paper's description, less reliable).  When none of them converges,
 ``fallback`` more are tried: first the sweep candidates whose path stays in the workspace box
@@ -39,9 +39,9 @@ import time
 from dataclasses import dataclass, fields
 
 import numpy as np
+from mintex.baselines._shooting.heading_sweep import heading_sweep
+from mintex.baselines._shooting.ode import HeadingODE, static_costates
 
-from baselines._shooting.heading_sweep import heading_sweep
-from baselines._shooting.ode import HeadingODE, static_costates
 from mintex import threat
 from mintex.evaluate import wall_clearance
 from mintex.options import apply_options, check_choice

@@ -1,10 +1,10 @@
 """``shooting-scipy``: indirect shooting on the PMP conditions with scipy.
 
-Static fields use the paper's reduced heading ODE (see :mod:`baselines._shooting.ode`):
+Static fields use the paper's reduced heading ODE (see :mod:`mintex.baselines._shooting.ode`):
 the unknowns are the initial heading psi0 and the final time tf, the residual is
 x(tf) - goal.  Time-varying fields use the full state/co-state system: the
 unknowns are p(0) and tf, the conditions x(tf) = goal and H(tf) = 0 (the system, its
-residuals and the least_squares polish are shared: :mod:`baselines._shooting.costate`).
+residuals and the least_squares polish are shared: :mod:`mintex.baselines._shooting.costate`).
 
 One solve:
 
@@ -23,13 +23,14 @@ One solve:
 
 Checkpoints (``checkpoints=true``, the default): the cheapest Newton extremal, each polished
 extremal that is the cheapest so far, and on static fields the interior best before the wall
-search (:func:`baselines._shooting.interior.interior_extremal`); recording them changes no result.
+search (:func:`mintex.baselines._shooting.interior.interior_extremal`); recording them changes no result.
 
 Extremals that leave the workspace are dropped (``stay_in_workspace``), because
 the box is part of the problem.
 
 Static fields also get wall-riding extremals (``boundary_arcs=True``, the default): where
-the optimum rides a wall of the box (a state constraint), :func:`baselines._shooting.wall_arcs.wall_extremal`
+the optimum rides a wall of the box (a state constraint),
+:func:`mintex.baselines._shooting.wall_arcs.wall_extremal`
 searches interior arc -> boundary arc -> interior arc chains with tangential junctions over up
 to ``wall_chain`` walls, and the cheapest chain competes with the interior extremals.  The
 method, its options and its limits: docs/shooting.md.  Run it with::
@@ -43,11 +44,11 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 import numpy as np
+from mintex.baselines._shooting.costate import CostateShooting
+from mintex.baselines._shooting.interior import interior_extremal
+from mintex.baselines._shooting.static import StaticShooting
+from mintex.baselines._shooting.wall_arcs import wall_extremal
 
-from baselines._shooting.costate import CostateShooting
-from baselines._shooting.interior import interior_extremal
-from baselines._shooting.static import StaticShooting
-from baselines._shooting.wall_arcs import wall_extremal
 from mintex.options import apply_options
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
@@ -120,8 +121,9 @@ class ShootingScipy(Solver):
         return {"preset": self.preset, **{f.name: getattr(self.opt, f.name) for f in fields(self.opt)}}
 
     def solve(self, problem: Problem) -> SolverOutput:
-        """The interior search (:func:`baselines._shooting.interior.interior_extremal`), then on static
-        fields the wall-riding one (:func:`baselines._shooting.wall_arcs.wall_extremal`); the cheaper wins."""
+        """The interior search (:func:`mintex.baselines._shooting.interior.interior_extremal`), then on
+        static fields the wall-riding one (:func:`mintex.baselines._shooting.wall_arcs.wall_extremal`);
+        the cheaper wins."""
         o, m = self.opt, self.method
         rec = CheckpointRecorder(o.checkpoints)
         interior = interior_extremal(m, problem, o, rec if rec.enabled else None)

@@ -24,7 +24,7 @@ the least feasible one over all solvers run.  Printed per solver:
 - for solvers that report ``info["mesh_check"]`` (``collocation`` with
   ``--option collocation.mesh_check=true``): the relative cost change of the 2N re-solve.
 
-Default solvers: every available solver from the ``baselines`` package that
+Default solvers: every available solver from the ``mintex.baselines`` package (the ``baselines/`` folder) that
 handles the field's kind.  Solvers run one after another (never concurrently),
 so their timings do not disturb each other.
 """
@@ -54,7 +54,7 @@ DELTA_OK = 1e-3  # delta counted as "reached the best cost"
 def classical_solvers(kind: str) -> list[str]:
     """Available solvers from the baselines package that handle fields of ``kind``."""
     return [e.name for e in solvers.entries()
-            if e.available and e.module.startswith("baselines.") and kind in e.handles]
+            if e.available and e.module.startswith("mintex.baselines.") and kind in e.handles]
 
 
 def parse_args(argv=None):

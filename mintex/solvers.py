@@ -25,8 +25,8 @@ conditioned networks, and any solver with ``nondimensional = False`` (``shooting
 problem as given.
 Solvers never score themselves: :mod:`mintex.evaluate` does. Runners call :meth:`Solver.run` (``solve``
 with exceptions turned into ``failed`` outputs and the CPU time recorded). Solvers are
-discovered from the modules of the ``baselines`` package, from ``mintex.pinn.solver`` and
-``mintex.pinn.conditioned``, from the ``mintex.solvers`` entry point group and from the
+discovered from the modules of the ``mintex.baselines`` package (the ``baselines/`` folder), from
+``mintex.pinn.solver`` and ``mintex.pinn.conditioned``, from the ``mintex.solvers`` entry point group and from the
 modules named in ``$MINTEX_SOLVERS`` (comma separated).
 """
 
@@ -188,9 +188,9 @@ def register(cls: type[Solver]) -> type[Solver]:
 def _modules() -> list[str]:
     mods = []
     try:
-        import baselines
+        from mintex import baselines
 
-        mods += [f"baselines.{m.name}" for m in pkgutil.iter_modules(baselines.__path__)
+        mods += [f"mintex.baselines.{m.name}" for m in pkgutil.iter_modules(baselines.__path__)
                  if not m.name.startswith("_")]
     except ImportError:
         pass

@@ -120,7 +120,8 @@ def test_cli_failure_exits_1(tmp_path):
 
 
 def test_replay_check_rejects_chattering_headings():
-    from baselines._nlp import kinematic_miss
+    from mintex.baselines._nlp import kinematic_miss
+
     from mintex.trajectory import Trajectory
 
     start, goal = np.array([0.0, 0.0]), np.array([4.0, 0.0])  # v = 2: 2 s along x1

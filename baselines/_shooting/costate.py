@@ -10,8 +10,8 @@ H is constant along an extremal, so H(tf) = 0 is H = 0 throughout).
 
 - :class:`CostateSystem`: :meth:`~CostateSystem.endpoint` (residuals and Jacobians of rows of z)
   and :meth:`~CostateSystem.trajectory` (the returned path with co-states), on the ODE of
-  :class:`baselines._shooting.ode.CostateODE`; ``pinn-shooting`` polishes its guess on them
-  (:func:`baselines._shooting.newton.polish`);
+  :class:`mintex.baselines._shooting.ode.CostateODE`; ``pinn-shooting`` polishes its guess on them
+  (:func:`mintex.baselines._shooting.newton.polish`);
 - :class:`CostateShooting`: ``shooting-scipy``'s method on time-varying fields (candidates from a
   sweep of p(0) directions and norms, then the interior search).
 """
@@ -21,16 +21,16 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
+from mintex.baselines._shooting.heading_sweep import Candidates, close_approaches
+from mintex.baselines._shooting.ode import CostateODE, stacked_paths
 
-from baselines._shooting.heading_sweep import Candidates, close_approaches
-from baselines._shooting.ode import CostateODE, stacked_paths
 from mintex import threat
 from mintex.pmp import costate_hamiltonian, costate_velocity
 from mintex.problem import Problem
 from mintex.trajectory import Trajectory
 
 if TYPE_CHECKING:
-    from baselines.shooting_scipy import ShootingOptions
+    from mintex.baselines.shooting_scipy import ShootingOptions
 
 
 class CostateSystem:
@@ -88,7 +88,7 @@ class CostateSystem:
 
 class CostateShooting(CostateSystem):
     """p(0), tf shooting on the full state/co-state system (time-varying fields): the methods the
-    interior search (:func:`baselines._shooting.interior.interior_extremal`) calls; the endpoint
+    interior search (:func:`mintex.baselines._shooting.interior.interior_extremal`) calls; the endpoint
     residuals and the returned trajectory are :class:`CostateSystem`'s."""
 
     def __init__(self, problem: Problem, opt: ShootingOptions):

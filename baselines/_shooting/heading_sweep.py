@@ -4,7 +4,7 @@
 horizon, bisects the heading intervals whose wavefront sweeps over (or winds around) the goal
 and returns the crossings and close approaches found (:class:`Candidates`), the candidate
 extremals that shooting then refines.  ``shooting-scipy`` and ``shooting-gekko`` use it; the
-sweep primitives are :mod:`baselines._shooting.sweep`'s.  See docs/shooting.md.
+sweep primitives are :mod:`mintex.baselines._shooting.sweep`'s.  See docs/shooting.md.
 """
 
 from __future__ import annotations
@@ -13,9 +13,8 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-
-from baselines._shooting.ode import HeadingODE
-from baselines._shooting.sweep import (
+from mintex.baselines._shooting.ode import HeadingODE
+from mintex.baselines._shooting.sweep import (
     Split,
     close_approach_mask,
     crossings,

@@ -1,8 +1,8 @@
 """The interior-extremal search of ``shooting-scipy``, for either shooting method.
 
 :func:`interior_extremal` takes the candidates of a :class:`ShootingMethod`
-(:class:`baselines._shooting.static.StaticShooting` or
-:class:`baselines._shooting.costate.CostateShooting`), refines them all by batched Newton, adds
+(:class:`mintex.baselines._shooting.static.StaticShooting` or
+:class:`mintex.baselines._shooting.costate.CostateShooting`), refines them all by batched Newton, adds
 the multiple-shooting seed, ranks the distinct converged extremals that stay in the box by cost
 and polishes the cheapest with ``least_squares``.  See docs/shooting.md (steps 1-4).
 Given a :class:`mintex.trajectory.CheckpointRecorder` it records the cheapest Newton extremal
@@ -16,14 +16,15 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import numpy as np
+from mintex.baselines._shooting.newton import batched_newton, polish
 
-from baselines._shooting.newton import batched_newton, polish
 from mintex.evaluate import wall_clearance
 from mintex.trajectory import Trajectory
 
 if TYPE_CHECKING:
-    from baselines._shooting.heading_sweep import Candidates
-    from baselines.shooting_scipy import ShootingOptions
+    from mintex.baselines._shooting.heading_sweep import Candidates
+    from mintex.baselines.shooting_scipy import ShootingOptions
+
     from mintex.problem import Problem
 
 

@@ -1,6 +1,6 @@
 """psi0, tf shooting on the reduced heading ODE of a static field, and its grid seed.
 
-- :class:`StaticShooting`: candidates from the heading sweep (:mod:`baselines._shooting.heading_sweep`),
+- :class:`StaticShooting`: candidates from the heading sweep (:mod:`mintex.baselines._shooting.heading_sweep`),
   the shooting residual x(tf) - goal with its Jacobian, the graph-seeded multiple shooting, and
   the returned extremal with its co-states;
 - :class:`GraphSeed`: Dijkstra on a grid of the workspace, the global guess of the optimal path.
@@ -13,16 +13,16 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
+from mintex.baselines._shooting.heading_sweep import Candidates, heading_sweep
+from mintex.baselines._shooting.ode import HeadingODE, stacked_paths, static_costates
 
-from baselines._shooting.heading_sweep import Candidates, heading_sweep
-from baselines._shooting.ode import HeadingODE, stacked_paths, static_costates
 from mintex import threat
 from mintex.pmp import velocity
 from mintex.problem import Problem
 from mintex.trajectory import Trajectory
 
 if TYPE_CHECKING:
-    from baselines.shooting_scipy import ShootingOptions
+    from mintex.baselines.shooting_scipy import ShootingOptions
 
 
 class GraphSeed:
@@ -96,7 +96,7 @@ def _wrap(a):
 
 class StaticShooting:
     """psi0, tf shooting on the reduced heading ODE (static fields): the methods the interior
-    search (:func:`baselines._shooting.interior.interior_extremal`) calls, each for one
+    search (:func:`mintex.baselines._shooting.interior.interior_extremal`) calls, each for one
     endpoint pair ``problem`` of the field the object was built for."""
 
     def __init__(self, problem: Problem, opt: ShootingOptions):

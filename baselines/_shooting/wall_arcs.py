@@ -3,8 +3,8 @@
 The workspace box is a first-order state constraint with a continuous control, so every
 junction of a path that rides a wall is tangential: interior arc -> boundary arc -> interior arc,
 or a chain of such pieces over several walls.  :func:`wall_extremal` runs the search: the wall
-sweep (:mod:`baselines._shooting.wall_sweep`) gives seeds, the cheapest approximate chains
-(:mod:`baselines._shooting.wall_chains`) choose which to refine, :func:`refine` solves each arc's
+sweep (:mod:`mintex.baselines._shooting.wall_sweep`) gives seeds, the cheapest approximate chains
+(:mod:`mintex.baselines._shooting.wall_chains`) choose which to refine, :func:`refine` solves each arc's
 2 x 2 shooting problem in (s, t) (position along the wall, duration) by batched Newton and
 polishes it, and the converged arcs are chained into complete paths, the cheapest of which is
 returned (:func:`trajectory`).
@@ -20,12 +20,20 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-
-from baselines._shooting.interior import Extremal
-from baselines._shooting.newton import batched_newton
-from baselines._shooting.ode import HeadingODE, static_costates
-from baselines._shooting.wall_chains import ArcLeg, LegKind, RideLeg, WallArc, WallPath, paths, select, wall_forms
-from baselines._shooting.wall_geometry import (
+from mintex.baselines._shooting.interior import Extremal
+from mintex.baselines._shooting.newton import batched_newton
+from mintex.baselines._shooting.ode import HeadingODE, static_costates
+from mintex.baselines._shooting.wall_chains import (
+    ArcLeg,
+    LegKind,
+    RideLeg,
+    WallArc,
+    WallPath,
+    paths,
+    select,
+    wall_forms,
+)
+from mintex.baselines._shooting.wall_geometry import (
     Target,
     fan_of,
     fan_wall_sign,
@@ -38,12 +46,13 @@ from baselines._shooting.wall_geometry import (
     target_wall,
     wall_table,
 )
-from baselines._shooting.wall_sweep import Seed, sweep
+from mintex.baselines._shooting.wall_sweep import Seed, sweep
+
 from mintex.trajectory import Trajectory
 
 if TYPE_CHECKING:
-    from baselines._shooting.static import GraphSeed
-    from baselines.shooting_scipy import ShootingOptions
+    from mintex.baselines._shooting.static import GraphSeed
+    from mintex.baselines.shooting_scipy import ShootingOptions
 
 
 class WallSearch(NamedTuple):

@@ -3,13 +3,13 @@ arc -> goal.
 
 Every boundary arc runs forwards along its wall (sign (s_leave - s_arrive) >= 0, equal for a touch
 point) and costs int (lam + c)/v ds along it.  A *riding state* is a wall and a direction, coded
-like the wall fans (:class:`baselines._shooting.wall_geometry.Fan`): an arc in wall form starts
+like the wall fans (:class:`mintex.baselines._shooting.wall_geometry.Fan`): an arc in wall form starts
 from a wall fan (an entry arc flown backwards arrives in the opposite state; an exit or a
 wall-to-wall arc departs from the fan's state).
 
 - :func:`wall_forms`: the wall-form arcs a sweep arc stands for;
 - :func:`through`: the cheapest approximate chain through each arc or seed (a dynamic programme
-  over the riding states, on the :class:`~baselines._shooting.wall_geometry.WallTable`), which
+  over the riding states, on the :class:`~mintex.baselines._shooting.wall_geometry.WallTable`), which
   ranks the sweep's unresolved events (:func:`rank_pending`) and chooses the seeds to refine
   (:func:`select`);
 - :func:`chains` and :func:`paths`: every chain of the converged arcs (:class:`WallArc`) with exact
@@ -26,8 +26,7 @@ from enum import Enum
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-
-from baselines._shooting.wall_geometry import (
+from mintex.baselines._shooting.wall_geometry import (
     Fan,
     Target,
     Wall,
@@ -40,11 +39,12 @@ from baselines._shooting.wall_geometry import (
     wall_cost,
     wall_target,
 )
+
 from mintex.problem import Problem
 
 if TYPE_CHECKING:
-    from baselines._shooting.wall_sweep import Pending, Seed
-    from baselines.shooting_scipy import ShootingOptions
+    from mintex.baselines._shooting.wall_sweep import Pending, Seed
+    from mintex.baselines.shooting_scipy import ShootingOptions
 
 
 @dataclass

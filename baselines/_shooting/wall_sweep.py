@@ -1,15 +1,15 @@
 """The wall sweep: seeds of the interior arcs of wall-riding extremals.
 
 Fans of rays start on every wall with the heading +-e, and at the start and the goal with
-headings round the circle (:mod:`baselines._shooting.wall_geometry`); all are integrated in one
+headings round the circle (:mod:`mintex.baselines._shooting.wall_geometry`); all are integrated in one
 stacked integration.  The reduced heading ODE is reversible, so a wall ray through the goal is
 an exit arc, one through the start (flown backwards) an entry arc, one that touches another wall
 tangentially a wall-to-wall arc, and a start / goal ray that touches a wall an entry / exit arc.
 :func:`sweep` finds the ray intervals where the wavefront passes over the start or the goal or
 where the closest approach to a wall changes from staying inside to crossing it
 (:func:`events`), refines those that can be part of a chain cheaper than the cap
-(:func:`baselines._shooting.wall_chains.rank_pending`) and returns the :class:`Seed` s.  The
-sweep primitives are :mod:`baselines._shooting.sweep`'s.  See docs/shooting.md.
+(:func:`mintex.baselines._shooting.wall_chains.rank_pending`) and returns the :class:`Seed` s.  The
+sweep primitives are :mod:`mintex.baselines._shooting.sweep`'s.  See docs/shooting.md.
 """
 
 from __future__ import annotations
@@ -18,9 +18,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-
-from baselines._shooting.ode import HeadingODE
-from baselines._shooting.sweep import (
+from mintex.baselines._shooting.ode import HeadingODE
+from mintex.baselines._shooting.sweep import (
     Split,
     close_approach_mask,
     crossings,
@@ -30,8 +29,8 @@ from baselines._shooting.sweep import (
     segments,
     winding,
 )
-from baselines._shooting.wall_chains import rank_pending
-from baselines._shooting.wall_geometry import (
+from mintex.baselines._shooting.wall_chains import rank_pending
+from mintex.baselines._shooting.wall_geometry import (
     WALL_FANS,
     Fan,
     Target,
@@ -43,10 +42,11 @@ from baselines._shooting.wall_geometry import (
     start_states,
     wall_target,
 )
+
 from mintex.problem import Problem
 
 if TYPE_CHECKING:
-    from baselines.shooting_scipy import ShootingOptions
+    from mintex.baselines.shooting_scipy import ShootingOptions
 
 
 @dataclass(eq=False)
@@ -329,7 +329,7 @@ def sweep(ode: HeadingODE, o: ShootingOptions, table: WallTable, jmax) -> list[S
 
 def _close_seeds(problem: Problem, fans, s, idx, y, inbox, tg, n) -> list[Seed]:
     """Close approaches of the first wall rays to the start and the goal, closer than their
-    neighbours' (:func:`baselines._shooting.sweep.close_approach_mask`)."""
+    neighbours' (:func:`mintex.baselines._shooting.sweep.close_approach_mask`)."""
     full = np.full((2, fans.size, len(tg)), np.inf)
     full[:, idx] = np.where(np.isfinite(y[:2]) & inbox, y[:2], np.inf)
     full = full[:, :WALL_FANS * n]
