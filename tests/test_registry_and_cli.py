@@ -150,3 +150,31 @@ def test_solver_metadata_is_class_attributes_not_name_lists():
         assert solvers.attribute("mine-test-baseline", "conditioned") is True
     finally:
         solvers._REGISTRY.pop("mine-test-baseline")
+
+
+BUILTIN = [e.name for e in solvers.entries() if e.module.startswith(("mintex.baselines.", "mintex.pinn."))]
+
+
+@pytest.mark.parametrize("name", BUILTIN)
+@pytest.mark.parametrize("option", ["no_such_option=1", "{first}=not-a-value-of-any-type"])
+def test_every_builtin_solver_refuses_a_bad_option_from_both_clis(tmp_path, capsys, name, option):
+    """The options contract: an unknown key or a mistyped value exits 2 with one line naming the
+    option, from mintex.solve and mintex.compare, before anything is built or written."""
+    from mintex import compare, solve
+    from mintex.cli import run_main
+
+    cls = solvers.get(name)
+    known = list(getattr(cls.check_options(None, {}), "__dataclass_fields__", {}) or ["no_such_option"])
+    first = next(k for k in known if k != "checkpoint")
+    opt = option.format(first=first)
+    problem = tmp_path / "p.json"
+    problem.write_text(TINY.dumps())
+    out = tmp_path / "run"
+    codes = [run_main(solve.main, [str(problem), "--solver", name, "--option", opt], prog="mintex.solve"),
+             run_main(compare.main, ["--field", str(problem), "--trials", "1", "--solvers", name, "--option",
+                                     f"{name}.{opt}", "--out", str(out), "--no-progress"], prog="mintex.compare")]
+    err = capsys.readouterr().err.strip().splitlines()
+    assert codes == [2, 2] and len(err) == 2, (codes, err)
+    key = opt.partition("=")[0]
+    assert all(key in line and "Traceback" not in line for line in err), err
+    assert not out.exists()
