@@ -71,7 +71,8 @@ def build_parser() -> ArgumentParser:
                     help="solves per (trial, stochastic solver), each with its own derived seed; deterministic "
                          "solvers run once (default 1: every solver once, with its configured seed)")
     ap.add_argument("--min-separation", type=float, default=None, metavar="METRES",
-                    help="minimum start-goal distance (default mintex.pairs.DEFAULT_MIN_SEPARATION)")
+                    help="minimum start-goal distance in metres (default: the workspace's longer side / 3, "
+                         "10 m on the paper's)")
     ap.add_argument("--goal", type=float, nargs=2, metavar=("X1", "X2"),
                     help="fix the goal of every pair (only starts are sampled)")
     ap.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT,
@@ -170,13 +171,13 @@ def check_resume(store: RunStore, config: dict, resume: bool) -> None:
 
 def resolve(args) -> dict:
     """Validate every option and return the run configuration (raises UsageError)."""
-    from mintex.pairs import DEFAULT_MIN_SEPARATION
+    from mintex.pairs import default_min_separation
 
     check_numbers(args)
-    min_sep = DEFAULT_MIN_SEPARATION if args.min_separation is None else args.min_separation
-    if not np.isfinite(min_sep) or min_sep < 0:
-        raise UsageError(f"--min-separation {min_sep}: must be >= 0")
+    if args.min_separation is not None and not (np.isfinite(args.min_separation) and args.min_separation >= 0):
+        raise UsageError(f"--min-separation {args.min_separation}: must be >= 0")
     problem, field_name = load_field_spec(args.field, "--field")  # a ProblemError names the preset or file
+    min_sep = default_min_separation(problem.workspace) if args.min_separation is None else args.min_separation
     goal = None
     if args.goal is not None:
         goal = [float(v) for v in args.goal]

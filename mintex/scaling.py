@@ -90,7 +90,7 @@ class Scale:
     def to_physical(self, out: SolverOutput) -> SolverOutput:
         """The answer of the scaled problem in the physical problem's units (the same object when
         the factors are 1).  ``info`` and ``message`` stay the solver's own, for the scaled copy;
-        ``info["nondimensional"]`` then records the factors."""
+        ``info["nondimensional"]`` then records the factors and the message says so."""
         if self.identity:
             return out
         traj = out.trajectory
@@ -98,7 +98,9 @@ class Scale:
             p = None if traj.p is None else traj.p * (self.cost / self.length)
             traj = Trajectory(traj.t * self.time, traj.x * self.length, traj.psi, p)
         info = {**out.info, "nondimensional": dataclasses.asdict(self)}
-        return dataclasses.replace(out, trajectory=traj, info=info)
+        note = f"[numbers below in solver units: x{self.length:g} m, x{self.time:g} s, J x{self.cost:g}] "
+        return dataclasses.replace(out, trajectory=traj, info=info,
+                                   message=f"{note}{out.message}" if out.message else out.message)
 
 
 def units(problem: Problem) -> Scale:

@@ -313,3 +313,17 @@ def test_shooting_scipy_static(seed, transform):
 @example(-1, Symmetry(1e2, turns=2, reverse=True))
 def test_reference_static(seed, transform):
     check_invariant("reference", PAPER if seed < 0 else random_static(seed), transform, REFERENCE_SMALL)
+
+
+def test_pairs_and_message_follow_the_units():
+    """Default pair sampling is relative to the workspace (the same pairs in other units) and a
+    scaled solve's message says which units its numbers are in."""
+    from mintex.pairs import default_min_separation, sample_pairs
+    from mintex.scaling import Scale
+
+    assert default_min_separation(PAPER.workspace) == 10.0
+    big = rescaled(PAPER, 1024.0)
+    np.testing.assert_array_equal(sample_pairs(big.workspace, 5, 3), 1024.0 * sample_pairs(PAPER.workspace, 5, 3))
+    out = Scale(1024.0, 1.0, 1.0).to_physical(SolverOutput("ok", "J = 5.9", None))
+    assert out.message.startswith("[numbers below in solver units: x1024 m") and out.message.endswith("J = 5.9")
+    assert Scale().to_physical(SolverOutput("ok", "J = 5.9", None)).message == "J = 5.9"
