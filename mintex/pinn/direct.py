@@ -205,15 +205,12 @@ def direct_weights(problem: Problem, cfg: DirectConfig) -> dict[str, float]:
     return w
 
 
-def train_direct(problem: Problem, cfg: DirectConfig) -> TrainResult:
-    dev, dtype = device_of(cfg), getattr(torch, cfg.dtype)
-    t0 = time.perf_counter()
-    tau = torch.linspace(0, 1, cfg.n_points, dtype=dtype, device=dev)[:, None]
+def _best_path(problem: Problem, cfg: DirectConfig, tau, history: list, t0: float, rec):
+    """Stage 1: one path per initial detour (trained together), the least exposure kept and refined.
+    Returns (model, steps, info) with the path stage's costs and excursions in ``info``."""
+    dev, dtype = tau.device, tau.dtype
     tf_line = math.dist(problem.x0, problem.xf) / problem.speed
-    history: list = []
     steps = 0
-    rec = CheckpointRecorder(cfg.checkpoints)
-    # Stage 1: one path per initial detour (trained together), keep the least exposure.
     models = []
     shapes = initial_shapes(cfg)
     if not shapes:
@@ -246,7 +243,14 @@ def train_direct(problem: Problem, cfg: DirectConfig) -> TrainResult:
     with torch.no_grad():
         xk = model.position(tau)
         exc_path = float(box_excursion(problem.workspace, xk[:, 0], xk[:, 1]))
-    # Stage 2a: tf, heading and co-states from the path.
+    info = {"path_cost": J_path, "detour": detour, "path_costs": [float(j) for j in Js],
+            "path_excursions": [float(e) for e in exc], "path_excursion": exc_path}
+    return model, steps, info
+
+
+def _heading_targets(problem: Problem, model, tau):
+    """Stage 2a's targets: tf from the path's mean speed (set in ``model``), heading from its
+    tangent and the analytic co-states, (N, 3)."""
     with torch.no_grad():
         x, dx = model.position_rate(tau)
         _, speed, t = path_cost(problem, tau[:, 0], x, dx)
@@ -257,7 +261,19 @@ def train_direct(problem: Problem, cfg: DirectConfig) -> TrainResult:
         ct = threat.time_derivative(problem.field, x[:, 0], x[:, 1], tq)
         Hd = desired_hamiltonian(tau[:, 0], ct, model.tf()) if problem.field.time_varying else 0 * c
         p1, p2 = analytic_costate(problem, c, psi, Hd)
-        target = torch.stack([psi, p1, p2], -1)  # (N, 3)
+        return torch.stack([psi, p1, p2], -1)  # (N, 3)
+
+
+def train_direct(problem: Problem, cfg: DirectConfig) -> TrainResult:
+    """Path stage (:func:`_best_path`), heading/co-state fit to the frozen path, then the PMP stages."""
+    dev, dtype = device_of(cfg), getattr(torch, cfg.dtype)
+    t0 = time.perf_counter()
+    tau = torch.linspace(0, 1, cfg.n_points, dtype=dtype, device=dev)[:, None]
+    history: list = []
+    rec = CheckpointRecorder(cfg.checkpoints)
+    model, steps, path_info = _best_path(problem, cfg, tau, history, t0, rec)
+    # Stage 2a: tf, heading and co-states from the path.
+    target = _heading_targets(problem, model, tau)
     steps += fit(list(model.hnet.parameters()), lambda: model.heading_costate(tau), target, cfg.fit_iters)
     net_now = lambda: trajectory_of(model, cfg.n_out, dtype, dev)  # noqa: E731
     if cfg.head_iters or cfg.pmp_iters:  # the pre-fit is not the last stage
@@ -306,8 +322,7 @@ def train_direct(problem: Problem, cfg: DirectConfig) -> TrainResult:
     write_curve(cfg.curve, history)
     res = sample(model, cfg.n_out, dtype, dev)
     pmp_ok = all(math.isfinite(v) for v in terms.values())
-    info = {"path_cost": J_path, "detour": detour, "path_costs": [float(j) for j in Js],
-            "path_excursions": [float(e) for e in exc], "path_excursion": exc_path, "weights": weights}
+    info = {**path_info, "weights": weights}
     return TrainResult(*res, epochs=steps, converged=pmp_ok, train_time_s=train_time,
                        terms=terms, history=history, info=info, checkpoints=rec.checkpoints)
 
