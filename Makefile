@@ -12,7 +12,7 @@ install: $(STAMP)
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv .venv
 	$(PY) -m pip install -q --upgrade pip
-	# torch is pinned to the CPU wheel (2.13.0) in pyproject.toml; GPU users: see README.
+	# torch is pinned to the CPU wheel (2.13.0) in pyproject.toml; GPU users: see docs/benchmark.md.
 	$(PY) -m pip install -q -e '.[dev,dask]'
 	touch $(STAMP)
 

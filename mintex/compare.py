@@ -45,7 +45,7 @@ DEFAULT_TIMEOUT = 120.0  # seconds per solve; the paper's Gekko runs took 10-600
 # Run-identity keys: --resume refuses a run folder whose stored values differ.
 IDENTITY_KEYS = ("problem", "seed", "min_separation", "goal", "solvers", "solver_presets", "options",
                  "timeout", "paper_baselines", "repeats", "seeding")
-IDENTITY_DEFAULTS = {"repeats": 1, "seeding": {}}  # what a run stored before these keys existed had
+IDENTITY_DEFAULTS = {"repeats": 1, "seeding": {}}  # the value of a key a stored config.json lacks
 
 
 # ---------------------------------------------------------------------------------------

@@ -233,7 +233,7 @@ def make_report(run, out=None, figures: bool = True) -> Path:
         comp, f"Solver comparison on {len({r['trial'] for r in rows})} trials ({kind.replace('_', '-')} field).",
         "tab:solvers")),
         "Per solver: success rate (ok and feasible), timeouts, median/p90 solve wall time, median "
-        "solve CPU time (the solver's own, less sensitive to machine load; -- in runs that predate it), delta "
+        "solve CPU time (the solver's own, less sensitive to machine load; -- where a row has none), delta "
         "mean/median/max, terminal miss, build/training time, break-even queries for conditioned solvers; "
         "bootstrap 95 % intervals (over pairs x repeats) of the median and mean delta and the median CPU time; "
         f"solved_rate (feasible, delta <= {profiles.SOLVED_DELTA:g}; failures and timeouts count) and "

@@ -17,8 +17,8 @@ import numpy as np
 from mintex.evaluate import Evaluation, credited_cost, score
 from mintex.residuals import LOSS_NAMES
 
-# Keys of every row, in order (the CSV export flattens start/goal into start_x1 ...).  Rows of runs
-# written before ``repeat`` existed lack it and read as repeat 0 (readers use row.get("repeat", 0)).
+# Keys of every row, in order (the CSV export flattens start/goal into start_x1 ...).  A row without
+# ``repeat`` reads as repeat 0 (readers use row.get("repeat", 0)).
 ROW_KEYS = ("trial", "solver", "repeat", "status", "message", "skipped", "cost", "cost_paper",
             "replay_cost", "flown_cost", "terminal_miss", "workspace_excursion", "tf", "feasible", "miss_tol",
             "delta", "delta_paper", "delta_paper_vs",
@@ -26,7 +26,7 @@ ROW_KEYS = ("trial", "solver", "repeat", "status", "message", "skipped", "cost",
             "costate_source", "wall_time_s", "cpu_s", "build_time_s", "iterations", "seed", "solver_seed",
             "preset", "start", "goal", "parallel")
 # Keys that vary from run to run with the machine and its load, not with the solve (excluded
-# when comparing runs).  Rows written before cpu_s existed lack it; readers use row.get("cpu_s").
+# when comparing runs).  Readers use row.get("cpu_s"): a row may have none.
 TIMING_KEYS = ("wall_time_s", "cpu_s", "build_time_s", "parallel")
 # Keys of one checkpoint record (checkpoints.jsonl): an intermediate answer scored like a final one.
 CHECKPOINT_KEYS = ("trial", "solver", "repeat", "label", "cpu_s", "cost", "flown_cost", "terminal_miss",

@@ -1,18 +1,21 @@
 """Solve one problem with one solver and print one JSON object.
 
     python -m mintex.solve PROBLEM.json --solver collocation [--preset NAME]
-        [--timeout SECONDS] [--trajectory OUT.csv] [--plot OUT.png]
+        [--timeout SECONDS] [--miss-tol METRES] [--trajectory OUT.csv] [--plot OUT.png]
         [--checkpoint FILE] [--option KEY=VALUE ...]
     python -m mintex.solve --list
 
 Exit status: 0 when the solve is ok, 1 when the solver failed or timed out, 2 on
 invalid input. With ``--timeout`` the solver runs in a child process that is
-killed at the limit; without it, in this process.
+killed at the limit (the limit applies to the one-time build as well: a conditioned network
+trained here rather than loaded with ``--checkpoint`` needs a generous one); without it, in this
+process.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -111,8 +114,8 @@ def main(argv=None) -> int:
         raise UsageError("--solver: required (available: " + ", ".join(solvers.available()) + ")")
     if args.timeout is not None and not args.timeout > 0:
         raise UsageError(f"--timeout {args.timeout}: must be > 0")
-    if args.miss_tol is not None and not args.miss_tol > 0:
-        raise UsageError(f"--miss-tol {args.miss_tol}: must be > 0")
+    if args.miss_tol is not None and not (math.isfinite(args.miss_tol) and args.miss_tol > 0):
+        raise UsageError(f"--miss-tol {args.miss_tol}: must be a finite number > 0")
     problem = load_problem(args.problem)
     options = parse_options(args.option)
     if args.checkpoint:

@@ -88,6 +88,7 @@ def test_solve_cli_timeout_kills_and_exits_1(tmp_path):
     (["{good}", "--solver", "needs-missing-dep"], "missing dependency"),
     (["{good}", "--solver", "straight-line", "--preset", "turbo"], "--preset 'turbo'"),
     (["{good}", "--solver", "straight-line", "--timeout", "-1"], "--timeout -1.0: must be > 0"),
+    (["{good}", "--solver", "straight-line", "--miss-tol", "inf"], "--miss-tol inf: must be a finite number > 0"),
     (["{good}", "--solver", "straight-line", "--bogus"], "unrecognized arguments: --bogus"),
     (["{neg}", "--solver", "straight-line"], "speed = -1.0: must be > 0"),
     (["{good}", "--solver", "collocation", "--option", "nodes=3"], "--option: option 'nodes': unknown"),
