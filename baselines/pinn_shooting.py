@@ -69,6 +69,11 @@ class PinnShooting(Solver):
     description = "per-pair PINN guess of p(0), tf polished by co-state shooting (least_squares LM)"
 
     @classmethod
+    def seed_key(cls, options):
+        """``guess=line`` trains no PINN: nothing random is left to seed."""
+        return None if options.get("guess") == "line" else cls.seed_option
+
+    @classmethod
     def check_options(cls, preset, options):
         """(own options, PINN config); OptionError for an invalid one of either."""
         from mintex.pinn.recipes import make_config

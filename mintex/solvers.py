@@ -99,6 +99,12 @@ class Solver:
         return None
 
     @classmethod
+    def seed_key(cls, options: dict) -> str | None:
+        """The option that takes this configuration's random seed, None when nothing is random in it
+        (``seed_option`` by default; a solver whose options can remove all randomness overrides this)."""
+        return cls.seed_option
+
+    @classmethod
     def skip(cls, problem: Problem) -> str | None:
         """Why this solver cannot solve ``problem`` (None if it can)."""
         if problem.field.kind not in cls.handles:

@@ -94,7 +94,7 @@ def seeding(labels, options, repeats: int) -> dict[str, str]:
     out = {}
     for n in labels:
         cls = registry.get(variant(n)[0])
-        key = getattr(cls, "seed_option", None)
+        key = cls.seed_key(options[n])
         if repeats < 2 or key is None or options[n].get("checkpoint"):
             continue
         if key in options[n]:

@@ -482,3 +482,12 @@ def test_variant_options_parse_per_label():
     assert opts == {"fake-line": {"a": 1}, "fake-line:smoke": {"a": 2, "b": "x"}, "fake-arc": {}}
     with pytest.raises(UsageError, match="fake-arc:smoke"):
         variants.parse_solver_options(["fake-arc:smoke.a=1"], labels)
+
+
+def test_repeats_seed_only_what_is_random():
+    from mintex import variants
+
+    labels = ["pinn-shooting", "pinn-shooting:smoke", "collocation", "pinn"]
+    options = {"pinn-shooting": {"guess": "line"}, "pinn-shooting:smoke": {}, "collocation": {}, "pinn": {}}
+    assert variants.seeding(labels, options, 3) == {"pinn-shooting:smoke": "trial", "pinn": "trial"}
+    assert variants.seeding(labels, options, 1) == {}
