@@ -22,7 +22,7 @@ import threading
 import time
 
 from mintex import solvers as registry
-from mintex.isolation import _remove_tree
+from mintex.isolation import remove_tree
 from mintex.problem import Problem
 from mintex.rows import checkpoint_records, derive_seed, run_row, score_output, trajectory_arrays
 
@@ -134,7 +134,7 @@ def _exit_now(code: int = 1) -> None:
                 except OSError:
                     pass
         for _, tmpdir in procs:
-            _remove_tree(tmpdir, tries=3)  # retries: a just-killed process may still finish a write
+            remove_tree(tmpdir, tries=3)  # retries: a just-killed process may still finish a write
     finally:
         os._exit(code)
 
@@ -164,9 +164,9 @@ def _pool_init(parent_pid: int, use_prctl: bool = False) -> None:
     signal.signal(signal.SIGTERM, lambda signum, frame: _exit_now(128 + signum))
     signal.signal(signal.SIGINT, lambda signum, frame: None)
     if use_prctl:
-        from mintex.isolation import _set_pdeathsig
+        from mintex.isolation import set_pdeathsig
 
-        _set_pdeathsig(signal.SIGKILL)
+        set_pdeathsig(signal.SIGKILL)
     threading.Thread(target=_watch_runner, args=(parent_pid,), daemon=True, name="mintex-runner-watch").start()
     if os.getppid() != parent_pid:  # the runner died before we could ask
         _exit_now()

@@ -66,7 +66,7 @@ os.killpg(pgid, signal.SIGKILL)
 """
 
 
-def _set_pdeathsig(sig: int) -> bool:  # pragma: no cover - runs in the child
+def set_pdeathsig(sig: int) -> bool:  # pragma: no cover - runs in the child
     """Ask the kernel to send ``sig`` to this process when its parent thread dies (Linux)."""
     if not sys.platform.startswith("linux"):
         return False
@@ -79,7 +79,7 @@ def _set_pdeathsig(sig: int) -> bool:  # pragma: no cover - runs in the child
         return False
 
 
-def _remove_tree(path: str | None, tries: int = 5) -> None:
+def remove_tree(path: str | None, tries: int = 5) -> None:
     """Remove a folder, retrying briefly (a just-killed process may still finish a write)."""
     if not path:
         return
@@ -92,7 +92,7 @@ def _remove_tree(path: str | None, tries: int = 5) -> None:
 
 def _die(tmpdir: str | None, own_group: bool) -> None:  # pragma: no cover - runs in the child
     """The parent is gone: remove the temporary folder, kill our process group, exit."""
-    _remove_tree(tmpdir, tries=2)
+    remove_tree(tmpdir, tries=2)
     if own_group:
         try:
             os.killpg(os.getpid(), signal.SIGKILL)
@@ -136,7 +136,7 @@ def _tie_to_parent(parent_pid: int | None, use_prctl: bool, tmpdir: str | None):
     guardian = _start_guardian(tmpdir) if own_group else None
     if parent_pid is None:
         return guardian
-    if not (use_prctl and _set_pdeathsig(signal.SIGKILL)):
+    if not (use_prctl and set_pdeathsig(signal.SIGKILL)):
         threading.Thread(target=_watch_parent, args=(parent_pid, tmpdir, own_group), daemon=True,
                          name="mintex-parent-watch").start()
     if os.getppid() != parent_pid:  # the parent died before we could ask
@@ -254,7 +254,7 @@ class SolverWorker:
             self.conn.close()
             self.conn = None
         if self.tmpdir is not None:  # the child and its process group are gone by now
-            _remove_tree(self.tmpdir)
+            remove_tree(self.tmpdir)
             self.tmpdir = None
 
     def _kill(self) -> None:
