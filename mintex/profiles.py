@@ -25,14 +25,15 @@ BOOT_RESAMPLES = 2000
 BOOT_SEED = 0  # the intervals are part of the report: the same rows give the same intervals
 
 
-def _finite(values) -> np.ndarray:
+def finite(values) -> np.ndarray:
+    """The finite values (None read as NaN and dropped) as a float array."""
     a = np.asarray([np.nan if v is None else v for v in values], dtype=float)
     return a[np.isfinite(a)]
 
 
 def bootstrap_ci(values, statistic=np.median, level: float = 0.95) -> tuple[float, float]:
     """Percentile bootstrap interval of ``statistic`` over the finite values (NaN, NaN when < 2)."""
-    a = _finite(values)
+    a = finite(values)
     if a.size < 2:
         return float("nan"), float("nan")
     if np.all(a == a[0]):

@@ -138,6 +138,12 @@ def checkpoint_records(problem, out, *, trial: int, solver: str, repeat: int) ->
     return [clean({k: {**head, **c}.get(k) for k in CHECKPOINT_KEYS}) for c in scored]
 
 
+def credited(row: dict) -> float | None:
+    """A row's (or checkpoint record's) credited cost max(``cost``, ``flown_cost``); rows written
+    before ``flown_cost`` existed fall back to their own ``cost``."""
+    return credited_cost(row.get("cost"), row.get("flown_cost")) if "flown_cost" in row else row.get("cost")
+
+
 def add_deltas(rows: list[dict], baselines=()) -> list[dict]:
     """Fill delta and delta_paper of one trial's rows, all solvers and repeats (in place; also returned).
 
@@ -147,9 +153,6 @@ def add_deltas(rows: list[dict], baselines=()) -> list[dict]:
     delta_paper = (cost_paper - base) / base with base the right-Riemann cost of the first of
     ``baselines`` (the run's, from :func:`mintex.solvers.paper_baselines`) that solved the trial feasibly
     (its first such row when it ran several repeats; the paper's delta = (C_PINN - C_analytic) / C_analytic)."""
-    def credited(r):  # rows written before flown_cost existed fall back to their own cost
-        return credited_cost(r["cost"], r["flown_cost"]) if "flown_cost" in r else r["cost"]
-
     good = [r for r in rows if r["status"] == "ok" and r["feasible"] and credited(r) is not None]
     best = min((credited(r) for r in good), default=None)
     base_row = next((r for name in baselines for r in good

@@ -13,6 +13,7 @@ import pandas as pd
 from mintex import profiles
 from mintex.evaluate import miss_tolerance, wall_clearance
 from mintex.presets import paper_results
+from mintex.profiles import finite
 from mintex.residuals import LOSS_NAMES
 from mintex.runstore import RunStore
 from mintex.solvers import attribute
@@ -20,11 +21,6 @@ from mintex.solvers import attribute
 # m: a best path closer than this to the box edge "rides a wall" (interior tables); None: the problem's
 # miss tolerance, mintex.evaluate.miss_tolerance (0.05 m on the paper's 30 m workspace).
 WALL_CLEARANCE: float | None = None
-
-
-def finite(values) -> np.ndarray:
-    a = np.asarray([np.nan if v is None else v for v in values], dtype=float)
-    return a[np.isfinite(a)]
 
 
 def _stat(values, fn) -> float:

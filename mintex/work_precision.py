@@ -25,7 +25,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from mintex.evaluate import credited_cost
+from mintex.rows import credited
 
 THRESHOLDS = (1e-1, 1e-2, 1e-3)
 DELTA_FLOOR = 1e-10  # deltas below this (and negative ones) are drawn at this value on the log axis
@@ -38,8 +38,7 @@ def _num(v) -> float:
 
 
 def _credited(r: dict) -> float:
-    c = credited_cost(r.get("cost"), r.get("flown_cost")) if "flown_cost" in r else r.get("cost")
-    return _num(c)
+    return _num(credited(r))
 
 
 def _key(r: dict) -> tuple:

@@ -182,19 +182,24 @@ def test_hang_crash_die_skip_become_rows_and_run_goes_on(tmp_path, uniform):
 
 
 # -- crash safety ----------------------------------------------------------------------------
-def test_sigkill_then_resume_equals_uninterrupted(tmp_path, uniform, serial_run):
-    out = tmp_path / "killed"
-    proc = subprocess.Popen(compare_cmd(*common_args(uniform), "--out", out), cwd=ROOT, env=env(),
+def sigkill_inside_trial_1(args, out) -> None:
+    """Start a run in a subprocess and SIGKILL it inside trial 1, after trial 0 completed."""
+    proc = subprocess.Popen(compare_cmd(*args, "--out", out), cwd=ROOT, env=env(),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     pending = out / "pending.jsonl"
     deadline = time.time() + 180
-    while time.time() < deadline and proc.poll() is None:  # kill inside trial 1, after trial 0 completed
+    while time.time() < deadline and proc.poll() is None:
         if pending.exists() and any(json.loads(x)["trial"] >= 1 for x in pending.read_text().splitlines()):
             break
         time.sleep(0.05)
     assert proc.poll() is None, "run finished before it could be killed"
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
+
+
+def test_sigkill_then_resume_equals_uninterrupted(tmp_path, uniform, serial_run):
+    out = tmp_path / "killed"
+    sigkill_inside_trial_1(common_args(uniform), out)
     partial = rows_of(out)
     assert len(partial) < len(SOLVERS) * TRIALS
     with open(out / "results.jsonl", "a") as fh:  # a crash can also leave a cut line
@@ -456,17 +461,7 @@ def test_repeat_rows_equal_serial_under_workers_and_after_kill_resume(tmp_path, 
     run_compare(*repeat_args(uniform), "--out", par, "--workers", 2)
     assert comparable(rows_of(par)) == comparable(rows_of(repeat_run))
     out = tmp_path / "killed"
-    proc = subprocess.Popen(compare_cmd(*repeat_args(uniform), "--out", out), cwd=ROOT, env=env(),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    pending = out / "pending.jsonl"
-    deadline = time.time() + 180
-    while time.time() < deadline and proc.poll() is None:  # kill inside trial 1, after trial 0 completed
-        if pending.exists() and any(json.loads(x)["trial"] >= 1 for x in pending.read_text().splitlines()):
-            break
-        time.sleep(0.05)
-    assert proc.poll() is None, "run finished before it could be killed"
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    sigkill_inside_trial_1(repeat_args(uniform), out)
     run_compare(*repeat_args(uniform), "--out", out, "--resume")
     assert comparable(rows_of(out)) == comparable(rows_of(repeat_run))
     if HAS_CHECKPOINTS:  # no checkpoint record lost or doubled by the crash

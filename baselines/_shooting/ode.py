@@ -149,9 +149,8 @@ class HeadingODE:
         psi0 = np.atleast_1d(np.asarray(psi0, float))
         m = psi0.size
         x0 = self.problem.x0
-        y0 = np.concatenate([np.full(m, x0[0]), np.full(m, x0[1]), psi0, np.zeros(m)])
-        return solve_ivp(self.rhs, (0.0, float(t_end)), y0, method="DOP853", rtol=rtol,
-                         atol=rtol, t_eval=t_eval, dense_output=dense)
+        y0 = np.stack([np.full(m, x0[0]), np.full(m, x0[1]), psi0, np.zeros(m)])  # (4, M)
+        return self.integrate_from(y0, t_end, rtol, t_eval, dense)
 
 
 @dataclass(frozen=True, eq=False)
