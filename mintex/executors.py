@@ -16,6 +16,7 @@ it per repeat, for solvers that train once and answer every pair, and keeps one 
 from __future__ import annotations
 
 import multiprocessing as mp
+import multiprocessing.util
 import os
 import signal
 import threading
@@ -163,6 +164,9 @@ def _pool_init(parent_pid: int, use_prctl: bool = False) -> None:
     # Python-level handlers (not SIG_IGN), so the solver processes started from here get the defaults.
     signal.signal(signal.SIGTERM, lambda signum, frame: _exit_now(128 + signum))
     signal.signal(signal.SIGINT, lambda signum, frame: None)
+    # A worker that the pool shuts down normally stops its solver processes on the way out (multiprocessing
+    # runs its finalizers when a worker's loop ends, whichever worker took which task).
+    mp.util.Finalize(None, close_all, exitpriority=10)
     if use_prctl:
         from mintex.isolation import set_pdeathsig
 
@@ -216,9 +220,7 @@ def run_pool(spec, tasks, workers: int):
         futures = [ex.submit(execute_task, spec, *task) for task in tasks]
         for f in as_completed(futures):
             yield f.result()
-        for _ in range(workers):  # let each worker stop its solver processes
-            ex.submit(close_all)
-        finished = True
+        finished = True  # shutdown ends each worker's loop; its finalizer stops its solver processes
     finally:
         if finished:
             ex.shutdown(wait=True, cancel_futures=True)

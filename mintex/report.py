@@ -36,7 +36,7 @@ import pandas as pd
 from mintex import profiles, work_precision
 from mintex.cli import ArgumentParser, UsageError, run_main
 from mintex.residuals import LOSS_NAMES
-from mintex.runstore import RunStore
+from mintex.runstore import RunStore, file_label
 from mintex.solvers import attribute
 from mintex.tables import (  # noqa: F401 - the tables' names stay importable from mintex.report
     amax,
@@ -131,7 +131,7 @@ def make_figures(store: RunStore, rows: list[dict], solvers: list[str], out: Pat
         for s, tr in trajs.items():
             r = status[s]
             cost = fmt(r["cost"])
-            name = figures.trial_panel(prob, tr, out / f"fig_panel_trial{trial}_{s}",
+            name = figures.trial_panel(prob, tr, out / f"fig_panel_trial{trial}_{file_label(s)}",
                                        title=f"{s}, trial {trial} ({kind} field): J = {cost}, "
                                              f"status {r['status']}")[0]
             made.append((name, f"Per-trial panel (paper Figs. 1-2) of {s} on trial {trial}: H vs H_d, "

@@ -14,7 +14,7 @@ Layout of ``runs/NAME/`` (every file written atomically or appended line by line
     checkpoints.jsonl    intermediate answers of the solves that give them (mintex.rows.CHECKPOINT_KEYS),
                          a trial's records appended in one write just before its rows
     trajectories/trial_0003/<solver>.npz   t, x, psi (and p when the solver has co-states); repeat
-                         r >= 1 of a solver in <solver>.repeat<r>.npz
+                         r >= 1 of a solver in <solver>.repeat<r>.npz (a variant name:preset as name@preset)
 
 Crash safety: rows are written with a single ``write`` of whole lines followed by
 ``fsync``.  :meth:`RunStore.load` repairs what a crash can leave (a partial last line,
@@ -40,6 +40,11 @@ from mintex.io import atomic_write_json, atomic_write_text
 from mintex.rows import ROW_KEYS, TIMING_KEYS, add_deltas, clean, strip_timings  # noqa: F401
 
 CHECKPOINTS_FIELD = "checkpoints"  # a journal row's checkpoint records (never in results.jsonl)
+
+
+def file_label(label: str) -> str:
+    """A solver label as it appears in file names: a variant ``name:preset`` as ``name@preset``."""
+    return label.replace(":", "@")
 
 
 def _key(k) -> tuple[str, int]:
@@ -109,8 +114,13 @@ class RunStore:
         return self.path / "checkpoints.jsonl"
 
     def trajectory_path(self, trial: int, solver: str, repeat: int = 0) -> Path:
-        name = f"{solver}.npz" if not repeat else f"{solver}.repeat{int(repeat)}.npz"
-        return self.path / "trajectories" / f"trial_{trial:04d}" / name
+        """The trajectory file of (trial, solver label, repeat); a variant's ``:`` is written ``@`` (no ``:``
+        in file names: Windows), except in a run written before, whose file keeps its name."""
+        folder = self.path / "trajectories" / f"trial_{trial:04d}"
+        suffix = ".npz" if not repeat else f".repeat{int(repeat)}.npz"
+        path = folder / (file_label(solver) + suffix)
+        legacy = folder / (solver + suffix)
+        return legacy if legacy != path and legacy.exists() and not path.exists() else path
 
     def exists(self) -> bool:
         return (self.path / "config.json").exists()

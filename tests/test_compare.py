@@ -441,6 +441,9 @@ def test_repeat_rows_seeds_and_deltas(repeat_run):
             r = by[t, "fake-noisy", k]
             assert r["delta"] == pytest.approx((max(r["cost"], r["flown_cost"]) - best) / best, rel=1e-9)
     assert RunStore(repeat_run).load_trajectory(0, "fake-noisy", 1) is not None
+    assert RunStore(repeat_run).load_trajectory(0, "fake-line:smoke") is not None
+    names = {p.name for p in repeat_run.rglob("*") if p.is_file()}
+    assert "fake-line@smoke.npz" in names and not any(":" in n for n in names)  # no ':' in a file name
     config = json.loads((repeat_run / "config.json").read_text())
     assert config["solver_repeats"] == {s: REPEATS if s in ("fake-noisy", "fake-trained") else 1
                                         for s in REPEAT_SOLVERS}
@@ -486,3 +489,13 @@ def test_repeats_seed_only_what_is_random():
     options = {"pinn-shooting": {"guess": "line"}, "pinn-shooting:smoke": {}, "collocation": {}, "pinn": {}}
     assert variants.seeding(labels, options, 3) == {"pinn-shooting:smoke": "trial", "pinn": "trial"}
     assert variants.seeding(labels, options, 1) == {}
+
+
+def test_variant_trajectory_files_have_no_colon_and_older_runs_keep_theirs(tmp_path):
+    store = RunStore(tmp_path)
+    assert store.trajectory_path(3, "pinn:paper", 2).name == "pinn@paper.repeat2.npz"
+    assert store.trajectory_path(3, "pinn").name == "pinn.npz"
+    old = tmp_path / "trajectories" / "trial_0003" / "pinn:paper.npz"  # a run written before
+    old.parent.mkdir(parents=True)
+    old.write_bytes(b"")
+    assert store.trajectory_path(3, "pinn:paper") == old

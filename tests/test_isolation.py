@@ -150,3 +150,29 @@ def test_private_tmpdir_removed_after_normal_stop(monkeypatch):
         out, _ = w.solve(problem, timeout=60)
         assert out.status == "ok" and out.info["cpu_s"] >= 0
     assert w.tmpdir is None and not os.path.exists(tmpdir)
+
+
+class _MarksClose:
+    def __init__(self, path):
+        self.path = path
+
+    def close(self):
+        Path(self.path).write_text("closed")
+
+
+def _pool_worker_that_holds_a_solver(parent_pid, marker):
+    from mintex import executors
+
+    executors._pool_init(parent_pid)
+    executors._CACHE[("run", "label", None)] = _MarksClose(marker)
+
+
+def test_a_pool_worker_stops_its_solver_processes_when_it_exits(tmp_path):
+    """Whichever worker took which task, each closes what it holds on its way out (its finalizer)."""
+    import multiprocessing as mp
+
+    marker = tmp_path / "closed"
+    p = mp.get_context("spawn").Process(target=_pool_worker_that_holds_a_solver, args=(os.getpid(), str(marker)))
+    p.start()
+    p.join(60)
+    assert p.exitcode == 0 and marker.read_text() == "closed"
