@@ -33,9 +33,9 @@ field's path, so the answer is a local one).
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
-from mintex.options import OptionError, apply_options, check_at_least
+from mintex.options import OptionError
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
 from mintex.trajectory import CheckpointRecorder, SolverOutput
@@ -55,15 +55,6 @@ class CollocationConfig:
     checkpoints: bool = True  # record the best solution after each start (SolverOutput.checkpoints)
     sweep: tuple = ()  # coarser meshes solved first, warm-started in turn, as checkpoints (e.g. [10, 25, 50])
 
-    @staticmethod
-    def from_options(preset: str, options: dict) -> CollocationConfig:
-        cfg = apply_options(CollocationConfig(fallback_only=(preset == "fast")), options)
-        check_at_least(cfg, {"N": 2, "max_iter": 1, "fmm_grid": 0})
-        if any(not float(n).is_integer() or not 2 <= n < cfg.N for n in cfg.sweep):
-            raise OptionError(f"option sweep = {list(cfg.sweep)}: mesh sizes must be integers in [2, N = {cfg.N})")
-        cfg.sweep = tuple(int(n) for n in cfg.sweep)
-        return cfg
-
 
 @register
 class Collocation(Solver):
@@ -71,18 +62,22 @@ class Collocation(Solver):
     order, paper_baseline_rank, plot_rank = 0, 3, 6  # ranks: see mintex.solvers.Solver
     handles = ("static", "time_varying")
     requires = ("casadi", "skfmm")
-    presets = ("default", "fast")
     description = "CasADi/Ipopt Hermite-Simpson collocation, free tf, multi-start (fmm, straight, bends)"
+    config_class = CollocationConfig
+    preset_overrides = {"default": {}, "fast": {"fallback_only": True}}
+    option_bounds = {"N": 2, "max_iter": 1, "fmm_grid": 0}
 
     @classmethod
-    def check_options(cls, preset, options):
-        return CollocationConfig.from_options(preset or cls.presets[0], options)
+    def validate(cls, cfg):
+        """Sweep meshes are integers in [2, N) (stored as ints)."""
+        if any(not float(n).is_integer() or not 2 <= n < cfg.N for n in cfg.sweep):
+            raise OptionError(f"option sweep = {list(cfg.sweep)}: mesh sizes must be integers in [2, N = {cfg.N})")
+        cfg.sweep = tuple(int(n) for n in cfg.sweep)
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
         from mintex.baselines._nlp import Transcription
 
-        self.cfg = self.check_options(self.preset, self.options)
         ipopt = {"max_iter": self.cfg.max_iter, "tol": self.cfg.tol}
         self.nlp = Transcription(problem, self.cfg.N, ipopt)
         self.nlp.warm_up()
@@ -94,9 +89,6 @@ class Collocation(Solver):
         if self.cfg.mesh_check:
             self.nlp2 = Transcription(problem, 2 * self.cfg.N, ipopt)
             self.nlp2.warm_up()
-
-    def config(self) -> dict:
-        return {"preset": self.preset, **asdict(self.cfg)}
 
     def solve(self, problem: Problem) -> SolverOutput:
         from mintex.baselines import _nlp
@@ -112,8 +104,7 @@ class Collocation(Solver):
         if self.sweep and paths:
             _nlp.mesh_sweep(self.sweep, problem, paths[0][1], rec)
         best, attempts = _nlp.multistart(self.nlp, problem, paths, cfg.fallback_only, rec if rec.enabled else None)
-        if best is not None and rec.checkpoints and rec.checkpoints[-1].trajectory is best.result.trajectory:
-            rec.checkpoints.pop()  # the answer itself: SolverOutput.trajectory
+        rec.drop_answer(best.result.trajectory if best is not None else None)
         iters = sum(a.result.iterations for a in attempts)
         info = {"starts": _nlp.summary(attempts), "N": cfg.N}
         if best is None:

@@ -19,7 +19,6 @@ Options prefixed ``pinn_`` go to the PINN's config without the prefix (``pinn_wi
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import re
 from dataclasses import dataclass
@@ -30,7 +29,7 @@ from mintex.baselines._shooting.newton import polish
 
 from mintex import threat
 from mintex.evaluate import wall_clearance
-from mintex.options import OptionError, apply_options, check_at_least, check_choice
+from mintex.options import OptionError, as_json, build_config, check_choice
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
 from mintex.trajectory import SolverOutput, Trajectory
@@ -64,7 +63,9 @@ class PinnShooting(Solver):
     order = 5  # ranks: see mintex.solvers.Solver
     handles = ("static", "time_varying")
     requires = ("torch", "scipy", "casadi")
-    presets = ("fast", "smoke")
+    config_class = PinnShootingOptions
+    preset_overrides = {"fast": {}, "smoke": {}}  # the PINN's presets (its own options are the same in both)
+    option_bounds = {"max_nfev": 1, "n_out": 2}
     seed_option = "pinn_seed"  # the PINN guess's torch seed (mintex.solvers.Solver)
     description = "per-pair PINN guess of p(0), tf polished by co-state shooting (least_squares LM)"
 
@@ -75,32 +76,37 @@ class PinnShooting(Solver):
 
     @classmethod
     def check_options(cls, preset, options):
-        """(own options, PINN config); OptionError for an invalid one of either."""
+        """The own options (:func:`mintex.options.build_config`); those prefixed ``pinn_`` are checked by the
+        PINN's config (:meth:`pinn_config`).  OptionError for an invalid one of either."""
+        own = {k: v for k, v in options.items() if not k.startswith(PREFIX)}
+        cfg = build_config(cls.config_class, cls.preset_overrides, preset or cls.presets[0], own,
+                           bounds=cls.option_bounds, context=f" (PINN options take the prefix {PREFIX})",
+                           owner=cls.name)
+        check_choice("guess", cfg.guess, ("pinn", "line"))
+        for key in ("tol", "rtol"):
+            if not getattr(cfg, key) > 0:
+                raise OptionError(f"option {key} = {getattr(cfg, key)!r}: must be > 0")
+        cls.pinn_config(preset, options)
+        return cfg
+
+    @classmethod
+    def pinn_config(cls, preset, options):
+        """The PINN's config (:func:`mintex.pinn.recipes.make_config`) from the options prefixed ``pinn_``."""
         from mintex.pinn.recipes import make_config
 
-        own = {k: v for k, v in options.items() if not k.startswith(PREFIX)}
-        pinn = {k[len(PREFIX):]: v for k, v in options.items() if k.startswith(PREFIX)}
-        opt = apply_options(PinnShootingOptions(), own, context=f" (PINN options take the prefix {PREFIX})")
-        check_choice("guess", opt.guess, ("pinn", "line"))
-        check_at_least(opt, {"max_nfev": 1, "n_out": 2})
-        for key in ("tol", "rtol"):
-            if not getattr(opt, key) > 0:
-                raise OptionError(f"option {key} = {getattr(opt, key)!r}: must be > 0")
         try:
-            cfg = make_config(preset or cls.presets[0], pinn)
+            return make_config(preset or cls.presets[0],
+                               {k[len(PREFIX):]: v for k, v in options.items() if k.startswith(PREFIX)})
         except OptionError as exc:
             raise _prefixed(exc) from None
-        return opt, cfg
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
-        self.opt, self.pinn_cfg = self.check_options(self.preset, self.options)
+        self.pinn_cfg = self.pinn_config(self.preset, self.options)
         self.system = CostateSystem(problem)  # compiles the field's right-hand side once
 
     def config(self) -> dict:
-        pinn = dataclasses.asdict(self.pinn_cfg)
-        pinn = {PREFIX + k: list(v) if isinstance(v, tuple) else v for k, v in pinn.items()}
-        return {"preset": self.preset, **dataclasses.asdict(self.opt), **pinn}
+        return {**super().config(), **{PREFIX + k: v for k, v in as_json(self.pinn_cfg).items()}}
 
     def _line_guess(self, problem: Problem):
         c0 = float(threat.value(problem.field, problem.x0[0], problem.x0[1], 0.0))
@@ -125,7 +131,7 @@ class PinnShooting(Solver):
         return np.asarray(res.p[0], float), float(res.t[-1])
 
     def solve(self, problem: Problem) -> SolverOutput:
-        o = self.opt
+        o = self.cfg
         if math.dist(problem.x0, problem.xf) < 1e-9:
             return SolverOutput.failed("start and goal coincide")
         info: dict = {"guess": o.guess, "pinn_train_time_s": 0.0}

@@ -24,12 +24,11 @@ bound (``info["lower_bound"]`` is None).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
-from mintex.options import apply_options, check_at_least
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
-from mintex.trajectory import SolverOutput
+from mintex.trajectory import CheckpointRecorder, SolverOutput
 
 STATIC_BENDS = (0.3, -0.3, 0.6, -0.6)  # detours on top of the Eikonal seed (insurance only)
 TV_BENDS = (0.15, -0.15, 0.3, -0.3, 0.5, -0.5, 0.8, -0.8)  # no global seed exists: go wide
@@ -46,12 +45,7 @@ class ReferenceConfig:
     tol: float = 1e-9  # Ipopt tolerance (tighter than `collocation`)
     bound: bool = True  # static fields: compute the certified lower bound (mintex.lower_bound)
     bound_iterations: int = 1  # slowness corrections of the bound (each one more fast marching)
-
-    @staticmethod
-    def from_options(options: dict) -> ReferenceConfig:
-        cfg = apply_options(ReferenceConfig(), options)
-        check_at_least(cfg, {"N": 2, "N_fine": 2, "max_iter": 1, "fmm_grid": 3, "bound_iterations": 0})
-        return cfg
+    checkpoints: bool = True  # record the cheapest coarse solution after each start (SolverOutput.checkpoints)
 
 
 @register
@@ -62,24 +56,18 @@ class Reference(Solver):
     requires = ("casadi", "skfmm")
     description = ("fine-grid fast marching seed + collocation polish: best-known path; "
                    "static: certified lower bound, gap in the message")
-
-    @classmethod
-    def check_options(cls, preset, options):
-        return ReferenceConfig.from_options(options)
+    config_class = ReferenceConfig
+    option_bounds = {"N": 2, "N_fine": 2, "max_iter": 1, "fmm_grid": 3, "bound_iterations": 0}
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
         from mintex.baselines._nlp import Transcription
 
-        self.cfg = self.check_options(self.preset, self.options)
         ipopt = {"max_iter": self.cfg.max_iter, "tol": self.cfg.tol}
         self.coarse = Transcription(problem, self.cfg.N, ipopt)
         self.coarse.warm_up()
         self.fine = Transcription(problem, self.cfg.N_fine, ipopt)
         self.fine.warm_up()
-
-    def config(self) -> dict:
-        return {"preset": self.preset, **asdict(self.cfg)}
 
     def solve(self, problem: Problem) -> SolverOutput:
         import numpy as np
@@ -88,11 +76,12 @@ class Reference(Solver):
         from mintex import eikonal
 
         cfg, tv = self.cfg, problem.field.time_varying
+        rec = CheckpointRecorder(cfg.checkpoints)  # the clock starts with the solve
         tt = eikonal.travel_time(problem, cfg.fmm_grid)
         fmm_path, fmm_cost = eikonal.trace_path(tt, problem), tt.at(problem.start)
         bends = cfg.bends or (TV_BENDS if tv else STATIC_BENDS)
         paths = [("fmm", fmm_path)] + _nlp.start_paths(self.coarse, problem, bends, 0, True)
-        _, attempts = _nlp.multistart(self.coarse, problem, paths)
+        _, attempts = _nlp.multistart(self.coarse, problem, paths, record=rec if rec.enabled else None)
         iters = sum(a.result.iterations for a in attempts)
         info = {"starts": _nlp.summary(attempts), "N": cfg.N, "N_fine": cfg.N_fine, "lower_bound": None}
         if not tv:
@@ -130,7 +119,7 @@ class Reference(Solver):
                 kind += f", certified within {info['certified_gap']:.2%} (J* >= {info['lower_bound']:.6g})"
         msg = (f"{kind}: {best.label} polished on N = {mesh} (J_nlp = {res.cost:.8g}, "
                f"tf = {res.trajectory.tf:.5g} s)")
-        return SolverOutput("ok", msg, res.trajectory, iters, info)
+        return SolverOutput("ok", msg, res.trajectory, iters, info, checkpoints=rec.drop_answer(res.trajectory))
 
     def _certificate(self, problem: Problem, tt, cost: float) -> dict:
         """The lower bound of the optimum from the seed's fast marching (:mod:`mintex.lower_bound`)."""

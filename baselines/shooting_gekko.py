@@ -36,7 +36,7 @@ from __future__ import annotations
 import os
 import shutil
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 from mintex.baselines._shooting.heading_sweep import heading_sweep
@@ -44,11 +44,11 @@ from mintex.baselines._shooting.ode import HeadingODE, static_costates
 
 from mintex import threat
 from mintex.evaluate import wall_clearance
-from mintex.options import apply_options, check_choice
+from mintex.options import check_choice
 from mintex.pmp import heading_system
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
-from mintex.trajectory import SolverOutput, Trajectory
+from mintex.trajectory import CheckpointRecorder, SolverOutput, Trajectory
 
 
 @dataclass
@@ -67,12 +67,7 @@ class GekkoOptions:
     spread: float = 1.0  # uniform seeds: +-spread rad around the start-goal direction
     miss_tol: float = 1e-4  # converged only if Gekko's path ends this close to the goal [m]
     disp: bool = False  # print Gekko's own solver output
-
-    @staticmethod
-    def parse(options: dict) -> GekkoOptions:
-        out = apply_options(GekkoOptions(), options)
-        check_choice("seeds", out.seeds, ("sweep", "uniform"))
-        return out
+    checkpoints: bool = True  # record the cheapest converged guess after each guess (SolverOutput.checkpoints)
 
 
 def _gekko_message(exc: Exception) -> str:
@@ -91,6 +86,7 @@ class ShootingGekko(Solver):
     handles = ("static",)
     requires = ("gekko", "casadi", "scipy")
     description = "the paper's baseline: reduced heading TPBVP in Gekko (local IPOPT), multiple psi0 guesses"
+    config_class = GekkoOptions
 
     @classmethod
     def skip(cls, problem: Problem) -> str | None:
@@ -101,23 +97,19 @@ class ShootingGekko(Solver):
         return None
 
     @classmethod
-    def check_options(cls, preset, options):
-        return GekkoOptions.parse(options)
+    def validate(cls, cfg):
+        check_choice("seeds", cfg.seeds, ("sweep", "uniform"))
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
-        self.opt = self.check_options(self.preset, self.options)
         self.ode = HeadingODE(problem)  # compiled once per field; only used for the seeds
-
-    def config(self) -> dict:
-        return {"preset": self.preset, **{f.name: getattr(self.opt, f.name) for f in fields(self.opt)}}
 
     def _guesses(self, problem: Problem, count: int, spread: float, seeds: str | None = None,
                  in_box_first: bool = False) -> list[tuple[float, float, np.ndarray | None]]:
         """(psi0, tf, profile (n, 4) of x1, x2, psi, J or None) for up to ``count`` guesses.
         ``in_box_first``: examine ``sweep_candidates`` sweep candidates and put those whose path
         stays in the workspace box first (Gekko bounds x to the box)."""
-        o, n = self.opt, self.opt.nodes
+        o, n = self.cfg, self.cfg.nodes
         tau = np.linspace(0.0, 1.0, n)
         base = float(np.arctan2(*(problem.xf - problem.x0)[::-1]))
         if (seeds or o.seeds) == "uniform":
@@ -142,7 +134,7 @@ class ShootingGekko(Solver):
         as new), then the other sweep candidates and headings spread over twice ``spread``
         around the start-goal direction on a straight-line profile, skipping headings already
         tried."""
-        o = self.opt
+        o = self.cfg
         for g in first:
             yield (*g, False)
         if o.fallback <= 0 or not still_needed():
@@ -167,7 +159,7 @@ class ShootingGekko(Solver):
         keeps tf within that fraction of tf0 (the refinement must stay on the same extremal)."""
         from gekko import GEKKO
 
-        o, n, v, lam, f = self.opt, self.opt.nodes, problem.speed, problem.lam, problem.field
+        n = self.cfg.nodes
         tau = np.linspace(0.0, 1.0, n)
         if prof is None:  # straight line at constant heading psi0
             prof = np.column_stack([problem.x0[0] + tau * (problem.xf[0] - problem.x0[0]),
@@ -176,71 +168,11 @@ class ShootingGekko(Solver):
         m = GEKKO(remote=False)
         try:
             m.time = tau
-            (a, b), (c, d) = problem.workspace
-            x1 = m.Var(value=prof[:, 0], lb=a, ub=b)
-            x2 = m.Var(value=prof[:, 1], lb=c, ub=d)
-            x1.value[0], x2.value[0] = problem.x0  # fixed initial state (Var's default fixed_initial)
-            psi = m.Var(value=prof[:, 2], fixed_initial=False)  # psi(0) is the unknown
-            cost = m.Var(value=prof[:, 3])
-            cost.value[0] = 0.0
-            if trust > 0:
-                tf = m.FV(value=tf0, lb=(1 - trust) * tf0, ub=(1 + trust) * tf0)
-            else:
-                tf = m.FV(value=tf0, lb=1e-3 * tf0, ub=20.0 * tf0)
-            tf.STATUS = 1
-            c0 = m.Intermediate(threat.value(f, x1, x2, 0.0))
-            g1, g2 = threat.gradient(f, x1, x2, 0.0)
-            c1, c2 = m.Intermediate(g1), m.Intermediate(g2)
-            # The reduced heading ODE on tau = t / tf: speed tf v, and the running cost times tf.
-            dx1, dx2, dpsi, running = heading_system(lam, tf * v, c0, c1, c2, psi)
-            m.Equation(x1.dt() == dx1)
-            m.Equation(x2.dt() == dx2)
-            m.Equation(psi.dt() == dpsi)
-            m.Equation(cost.dt() == tf * running)
-            # Shooting: psi(0) and tf must put x(tf) on the goal.  (Hard terminal constraints
-            # leave IPOPT a square system it rejects, so the miss is minimized instead and
-            # checked against miss_tol below.)
-            last = np.zeros(n)
-            last[-1] = 1.0
-            final = m.Param(value=last)
-            m.Minimize(final * ((x1 - problem.xf[0]) ** 2 + (x2 - problem.xf[1]) ** 2))
-            m.options.IMODE = 6
-            m.options.SOLVER = 3
-            m.options.NODES = nodes or o.collocation_nodes
-            m.options.MAX_TIME = o.per_guess_time
-            m.options.MAX_ITER = o.max_iter
-            note = ""
-            if initialize:
-                # Gekko starts the derivative variables at 0, so even an exact extremal as the
-                # guess is ~tf v infeasible and IPOPT's first step leaves it; a sequential
-                # initialization (COLDSTART = 2: psi0, tf held, the model integrated block by
-                # block) makes the guess consistent first, then the simultaneous solve starts
-                # from it (TIME_SHIFT = 0: no shift of the initialized values).  If it fails,
-                # the solve starts from the profile as given.
-                t_init = time.perf_counter()
-                m.options.COLDSTART = 2
-                try:
-                    m.solve(disp=o.disp)
-                except Exception as exc:  # noqa: BLE001 - Gekko reports non-convergence by raising
-                    note = f" (initialization failed: {_gekko_message(exc)[:120]})"
-                m.options.COLDSTART = 0
-                m.options.TIME_SHIFT = 0
-                m.options.MAX_TIME = max(1.0, o.per_guess_time - (time.perf_counter() - t_init))
-            try:
-                m.solve(disp=o.disp)
-            except Exception as exc:  # noqa: BLE001 - Gekko reports non-convergence by raising
-                return "failed", f"Gekko: {_gekko_message(exc)}{note}", None, np.inf, None
-            if m.options.APPSTATUS != 1:
-                return "failed", f"Gekko: APPSTATUS = {m.options.APPSTATUS}", None, np.inf, None
-            t = tau * tf.value[0]
-            x = np.column_stack([list(x1.value), list(x2.value)])
-            miss = float(np.hypot(*(x[-1] - problem.xf)))
-            if miss > o.miss_tol:
-                return "failed", f"Gekko converged to a path ending {miss:.3g} m from the goal", None, np.inf, None
-            h = np.array(list(psi.value), dtype=float)
-            traj = Trajectory(t, x, h, static_costates(problem, x, h))
-            profile = np.column_stack([x, h, np.array(list(cost.value), dtype=float)])
-            return "ok", "converged", traj, float(cost.value[-1]), profile
+            var = self._model(m, problem, prof, tf0, trust, nodes)
+            failed = self._run(m, initialize)
+            if failed:
+                return "failed", failed, None, np.inf, None
+            return self._answer(problem, tau, var)
         finally:
             path = getattr(m, "_path", None)
             try:
@@ -249,6 +181,82 @@ class ShootingGekko(Solver):
                 pass
             if path:
                 shutil.rmtree(path, ignore_errors=True)
+
+    def _model(self, m, problem: Problem, prof, tf0: float, trust: float, nodes: int | None) -> dict:
+        """The paper's reduced heading TPBVP in the Gekko model ``m`` (its variables by name, started
+        from ``prof``) and its options."""
+        o, v, lam, f = self.cfg, problem.speed, problem.lam, problem.field
+        (a, b), (c, d) = problem.workspace
+        x1 = m.Var(value=prof[:, 0], lb=a, ub=b)
+        x2 = m.Var(value=prof[:, 1], lb=c, ub=d)
+        x1.value[0], x2.value[0] = problem.x0  # fixed initial state (Var's default fixed_initial)
+        psi = m.Var(value=prof[:, 2], fixed_initial=False)  # psi(0) is the unknown
+        cost = m.Var(value=prof[:, 3])
+        cost.value[0] = 0.0
+        if trust > 0:
+            tf = m.FV(value=tf0, lb=(1 - trust) * tf0, ub=(1 + trust) * tf0)
+        else:
+            tf = m.FV(value=tf0, lb=1e-3 * tf0, ub=20.0 * tf0)
+        tf.STATUS = 1
+        c0 = m.Intermediate(threat.value(f, x1, x2, 0.0))
+        g1, g2 = threat.gradient(f, x1, x2, 0.0)
+        c1, c2 = m.Intermediate(g1), m.Intermediate(g2)
+        # The reduced heading ODE on tau = t / tf: speed tf v, and the running cost times tf.
+        dx1, dx2, dpsi, running = heading_system(lam, tf * v, c0, c1, c2, psi)
+        m.Equation(x1.dt() == dx1)
+        m.Equation(x2.dt() == dx2)
+        m.Equation(psi.dt() == dpsi)
+        m.Equation(cost.dt() == tf * running)
+        # Shooting: psi(0) and tf must put x(tf) on the goal.  (Hard terminal constraints leave IPOPT a
+        # square system it rejects, so the miss is minimized instead and checked against miss_tol.)
+        last = np.zeros(len(m.time))
+        last[-1] = 1.0
+        final = m.Param(value=last)
+        m.Minimize(final * ((x1 - problem.xf[0]) ** 2 + (x2 - problem.xf[1]) ** 2))
+        m.options.IMODE = 6
+        m.options.SOLVER = 3
+        m.options.NODES = nodes or o.collocation_nodes
+        m.options.MAX_TIME = o.per_guess_time
+        m.options.MAX_ITER = o.max_iter
+        return {"x1": x1, "x2": x2, "psi": psi, "cost": cost, "tf": tf}
+
+    def _run(self, m, initialize: bool) -> str | None:
+        """Solve ``m``; None when IPOPT converged, else why not.  ``initialize``: a sequential
+        initialization first.  Gekko starts the derivative variables at 0, so even an exact extremal
+        as the guess is ~tf v infeasible and IPOPT's first step leaves it; the initialization
+        (COLDSTART = 2: psi0, tf held, the model integrated block by block) makes the guess consistent,
+        then the simultaneous solve starts from it (TIME_SHIFT = 0: no shift of the initialized
+        values).  If it fails, the solve starts from the profile as given."""
+        o, note = self.cfg, ""
+        if initialize:
+            t_init = time.perf_counter()
+            m.options.COLDSTART = 2
+            try:
+                m.solve(disp=o.disp)
+            except Exception as exc:  # noqa: BLE001 - Gekko reports non-convergence by raising
+                note = f" (initialization failed: {_gekko_message(exc)[:120]})"
+            m.options.COLDSTART = 0
+            m.options.TIME_SHIFT = 0
+            m.options.MAX_TIME = max(1.0, o.per_guess_time - (time.perf_counter() - t_init))
+        try:
+            m.solve(disp=o.disp)
+        except Exception as exc:  # noqa: BLE001 - Gekko reports non-convergence by raising
+            return f"Gekko: {_gekko_message(exc)}{note}"
+        if m.options.APPSTATUS != 1:
+            return f"Gekko: APPSTATUS = {m.options.APPSTATUS}"
+        return None
+
+    def _answer(self, problem: Problem, tau, var: dict):
+        """The converged model's path as ``_solve_one``'s result (failed if it misses the goal)."""
+        t = tau * var["tf"].value[0]
+        x = np.column_stack([list(var["x1"].value), list(var["x2"].value)])
+        miss = float(np.hypot(*(x[-1] - problem.xf)))
+        if miss > self.cfg.miss_tol:
+            return "failed", f"Gekko converged to a path ending {miss:.3g} m from the goal", None, np.inf, None
+        h = np.array(list(var["psi"].value), dtype=float)
+        traj = Trajectory(t, x, h, static_costates(problem, x, h))
+        profile = np.column_stack([x, h, np.array(list(var["cost"].value), dtype=float)])
+        return "ok", "converged", traj, float(var["cost"].value[-1]), profile
 
     def solve(self, problem: Problem) -> SolverOutput:
         t0 = os.times()
@@ -260,8 +268,10 @@ class ShootingGekko(Solver):
     def _solve(self, problem: Problem) -> SolverOutput:
         if (why := self.skip(problem)) is not None:
             return SolverOutput.failed(why)
-        o = self.opt
+        o = self.cfg
         best, log = None, []
+        # Gekko's work runs in its apm child processes: their CPU counts (as in solve's cpu_s)
+        rec = CheckpointRecorder(o.checkpoints, clock=lambda: sum(os.times()[:4]))
         # the fallback guesses are only used if no first guess converges (a generator: computed lazily)
         guesses = self._with_fallback(problem, self._guesses(problem, o.guesses, o.spread),
                                       lambda: best is None)
@@ -272,6 +282,7 @@ class ShootingGekko(Solver):
                         "cost": cost, "wall_s": time.perf_counter() - t0})
             if status == "ok" and (best is None or cost < best[0]):
                 best = (cost, traj, i, profile)
+                rec.add(f"guess {i}", lambda traj=traj: traj)
         info = {"guesses": log, "n_converged": sum(g["status"] == "ok" for g in log)}
         if best is None:
             msgs = sorted({g["message"] for g in log})
@@ -279,19 +290,20 @@ class ShootingGekko(Solver):
                                 None, len(log), info)
         cost, traj, i, profile = best
         refined = ""
-        if self.opt.refine_nodes and self.opt.refine_nodes != self.opt.collocation_nodes:
+        if self.cfg.refine_nodes and self.cfg.refine_nodes != self.cfg.collocation_nodes:
             t0 = time.perf_counter()
             status, msg, traj_r, cost_r, _ = self._solve_one(problem, float(profile[0, 2]), traj.tf, profile,
-                                                             nodes=self.opt.refine_nodes, trust=0.05)
+                                                             nodes=self.cfg.refine_nodes, trust=0.05)
             # Same extremal, finer discretization: accept only a converged path close in cost.
             same = status == "ok" and abs(cost_r - cost) <= 1e-2 * abs(cost)
-            info["refine"] = {"nodes": self.opt.refine_nodes, "status": status, "message": msg,
+            info["refine"] = {"nodes": self.cfg.refine_nodes, "status": status, "message": msg,
                               "cost": cost_r, "accepted": same, "wall_s": time.perf_counter() - t0}
             if same:
                 traj, cost = traj_r, cost_r
-                refined = f", refined with NODES = {self.opt.refine_nodes}"
+                refined = f", refined with NODES = {self.cfg.refine_nodes}"
             else:
                 refined = f", refinement not accepted ({msg})"
         info["cost"] = cost
         return SolverOutput("ok", f"{info['n_converged']}/{len(log)} guesses converged; cheapest J = {cost:.6g} "
-                            f"(guess {i}{refined})", traj, len(log) + ("refine" in info), info)
+                            f"(guess {i}{refined})", traj, len(log) + ("refine" in info), info,
+                            checkpoints=rec.drop_answer(traj))

@@ -41,7 +41,7 @@ method, its options and its limits: docs/shooting.md.  Run it with::
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 from mintex.baselines._shooting.costate import CostateShooting
@@ -49,7 +49,6 @@ from mintex.baselines._shooting.interior import interior_extremal
 from mintex.baselines._shooting.static import StaticShooting
 from mintex.baselines._shooting.wall_arcs import wall_extremal
 
-from mintex.options import apply_options
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
 from mintex.trajectory import CheckpointRecorder, SolverOutput
@@ -94,10 +93,6 @@ class ShootingOptions:
     wall_chain: int = 2  # most walls ridden by one path (1: one boundary arc; 2: wall -> arc -> wall)
     checkpoints: bool = True  # record the intermediate extremals (SolverOutput.checkpoints)
 
-    @staticmethod
-    def parse(options: dict) -> ShootingOptions:
-        return apply_options(ShootingOptions(), options)
-
 
 @register
 class ShootingScipy(Solver):
@@ -106,25 +101,18 @@ class ShootingScipy(Solver):
     handles = ("static", "time_varying")
     requires = ("scipy", "casadi")
     description = "indirect PMP shooting: heading sweep + graph-seeded multiple shooting, Newton, least_squares"
-
-    @classmethod
-    def check_options(cls, preset, options):
-        return ShootingOptions.parse(options)
+    config_class = ShootingOptions
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
-        self.opt = self.check_options(self.preset, self.options)
         kind = CostateShooting if problem.field.time_varying else StaticShooting
-        self.method = kind(problem, self.opt)  # compiles the field's right-hand side once
-
-    def config(self) -> dict:
-        return {"preset": self.preset, **{f.name: getattr(self.opt, f.name) for f in fields(self.opt)}}
+        self.method = kind(problem, self.cfg)  # compiles the field's right-hand side once
 
     def solve(self, problem: Problem) -> SolverOutput:
         """The interior search (:func:`mintex.baselines._shooting.interior.interior_extremal`), then on
         static fields the wall-riding one (:func:`mintex.baselines._shooting.wall_arcs.wall_extremal`);
         the cheaper wins."""
-        o, m = self.opt, self.method
+        o, m = self.cfg, self.method
         rec = CheckpointRecorder(o.checkpoints)
         interior = interior_extremal(m, problem, o, rec if rec.enabled else None)
         best, iters, info, why = interior.best, interior.steps, interior.info, interior.why

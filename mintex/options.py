@@ -1,8 +1,9 @@
-"""Solver options: a typed dataclass config updated from a ``{key: value}`` dict.
+"""Solver options: a typed dataclass config built from presets and a ``{key: value}`` dict.
 
 Every solver keeps its options as fields of a dataclass (the defaults, with a comment
-each) and builds its config with :func:`apply_options`, so every solver accepts the same
-value forms and rejects bad ones with the same one-line messages:
+each) and its presets as dicts overriding those defaults; :func:`build_config` is the one
+builder (preset, then options, then bounds), so every solver accepts the same value forms and
+rejects bad ones with the same one-line messages:
 
     option 'widht': unknown (known: width, depth, ...)
     option epochs = 'many': expected int
@@ -81,6 +82,25 @@ def apply_options(cfg, options: dict | None, skip=(), context: str = ""):
         except (TypeError, ValueError, OverflowError):
             raise OptionError(f"option {key} = {value!r}: expected {type(default).__name__}") from None
     return cfg
+
+
+def build_config(config_class, presets: dict[str, dict], preset: str, options: dict | None, *, bounds=None,
+                 skip=(), context: str = "", owner: str = ""):
+    """The one builder of a solver's config: ``config_class`` with the overrides ``presets[preset]``, then
+    ``options`` (:func:`apply_options`), then every field named in ``bounds`` checked (:func:`check_at_least`).
+    OptionError for an unknown preset, an unknown key, a value of the wrong kind or one out of range
+    (``owner``, the solver's name, goes into the unknown-preset message)."""
+    if preset not in presets:
+        raise OptionError(f"preset {preset!r}: {f'{owner} has presets' if owner else 'choose from'} "
+                          f"{', '.join(presets)}")
+    cfg = apply_options(config_class(**presets[preset]), options, skip=skip, context=context)
+    check_at_least(cfg, bounds or {})
+    return cfg
+
+
+def as_json(cfg) -> dict:
+    """A dataclass config as a JSON-ready dict (tuples as lists)."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(cfg).items()}
 
 
 def check_at_least(cfg, bounds: dict) -> None:

@@ -6,15 +6,22 @@ living in its own module. It declares its metadata (``name``, ``handles``,
 lazily (inside methods), so the registry can list it as *unavailable, with the
 reason* when a dependency is missing instead of breaking the listing.
 
+    @dataclass
+    class MyConfig:
+        N: int = 100                     # every option, its default and why
+
     @register
     class MySolver(Solver):
         name = "my-solver"
         handles = ("static",)            # field kinds it can solve
         requires = ("casadi",)           # importable modules it needs
         description = "one line"
+        config_class = MyConfig          # options: mintex.options.build_config, checked before any solve
+        preset_overrides = {"default": {}, "fast": {"N": 30}}   # presets: overrides of the defaults
+        option_bounds = {"N": 2}         # smallest allowed values
 
         def __init__(self, problem, preset=None, options=None):
-            super().__init__(problem, preset, options)   # one-time build per field here
+            super().__init__(problem, preset, options)   # sets self.cfg; one-time build per field here
         def solve(self, problem) -> SolverOutput: ...   # one endpoint pair
 
 The construction is the one-time build (timed as ``build_time_s``); ``solve`` is the
@@ -42,6 +49,7 @@ from dataclasses import dataclass
 from functools import wraps
 from typing import ClassVar
 
+from mintex.options import as_json, build_config
 from mintex.problem import Problem
 from mintex.scaling import nondimensional
 from mintex.trajectory import SolverOutput
@@ -70,9 +78,22 @@ class Solver:
     # Conditioned networks never do: a model is trained on, and a checkpoint must match, the problem as given.
     nondimensional: ClassVar[bool] = True
 
+    # The options contract (mintex.options.build_config): a dataclass of the options and their defaults, the
+    # presets as overrides of those defaults (``presets`` is then their names, in order), the smallest allowed
+    # values, and option keys the solver handles itself. None: the solver takes options untyped (its build
+    # checks them).
+    config_class: ClassVar[type | None] = None
+    preset_overrides: ClassVar[dict[str, dict]] = {}
+    option_bounds: ClassVar[dict] = {}
+    option_skip: ClassVar[tuple[str, ...]] = ()
+
     def __init_subclass__(cls, **kwargs):
-        """Route the subclass's own ``__init__`` and ``solve`` through the non-dimensional copy."""
+        """Route the subclass's own ``__init__`` and ``solve`` through the non-dimensional copy; a class that
+        writes its own ``preset_overrides`` gets its own copy of them and ``presets`` from their names."""
         super().__init_subclass__(**kwargs)
+        if "preset_overrides" in cls.__dict__:
+            cls.preset_overrides = {k: dict(v) for k, v in cls.preset_overrides.items()}
+            cls.presets = tuple(cls.preset_overrides)
         if "__init__" in cls.__dict__:
             cls.__init__ = _built_nondimensional(cls.__dict__["__init__"])
         if "solve" in cls.__dict__:
@@ -89,14 +110,25 @@ class Solver:
         if self.preset not in self.presets:
             raise ValueError(f"--preset {self.preset!r}: {self.name} has presets {', '.join(self.presets)}")
         self.options = dict(options or {})
+        self.cfg = self.check_options(self.preset, self.options)
 
     @classmethod
     def check_options(cls, preset: str | None, options: dict):
-        """Raise :class:`mintex.options.OptionError` for an invalid option, without building
-        (the runner calls it for every solver before the first solve).  Solvers with a typed
-        config resolve and return it here (their ``__init__`` uses the same call); the default
-        accepts anything (the build checks it then) and returns None."""
-        return None
+        """The resolved config (``self.cfg``), or :class:`mintex.options.OptionError` for an invalid
+        option, without building (the runner calls it for every solver before the first solve).
+        With a ``config_class``: :func:`mintex.options.build_config` from the class's presets, bounds and
+        skipped keys, then :meth:`validate`; without one, None (anything is accepted here)."""
+        if cls.config_class is None:
+            return None
+        cfg = build_config(cls.config_class, cls.preset_overrides or dict.fromkeys(cls.presets, {}),
+                           preset or cls.presets[0], options, bounds=cls.option_bounds, skip=cls.option_skip,
+                           context=f" for {cls.name}", owner=cls.name)
+        cls.validate(cfg)
+        return cfg
+
+    @classmethod
+    def validate(cls, cfg) -> None:
+        """OptionError for a value of ``cfg`` that ``option_bounds`` cannot express (a choice, a relation)."""
 
     @classmethod
     def seed_key(cls, options: dict) -> str | None:
@@ -128,8 +160,11 @@ class Solver:
         return out
 
     def config(self) -> dict:
-        """The fully resolved configuration (stored next to results)."""
-        return {"preset": self.preset, **self.options}
+        """The fully resolved configuration (stored next to results): the preset and ``self.cfg``'s fields,
+        or the options as given when the solver has no ``config_class``."""
+        if self.cfg is None:
+            return {"preset": self.preset, **self.options}
+        return {"preset": self.preset, **as_json(self.cfg)}
 
     def versions(self) -> dict:
         out = {}

@@ -75,29 +75,37 @@ class Checkpoint:
 
 
 class CheckpointRecorder:
-    """Collects checkpoints of one solve.  ``cpu_s`` counts this process's CPU seconds since the
-    recorder was made, less the time spent making checkpoints, so recording does not move the
-    clock of the answers after it.  A disabled recorder calls nothing."""
+    """Collects checkpoints of one solve.  ``cpu_s`` counts CPU seconds since the recorder was made
+    (``clock``: this process's by default; a solver whose work runs in child processes passes one that
+    counts theirs too), less the time spent making checkpoints, so recording does not move the clock of
+    the answers after it.  A disabled recorder calls nothing."""
 
-    def __init__(self, enabled: bool = True):
+    def __init__(self, enabled: bool = True, clock: Callable[[], float] = time.process_time):
         self.enabled = bool(enabled)
         self.checkpoints: list[Checkpoint] = []
-        self._t0 = time.process_time()
+        self._clock = clock
+        self._t0 = clock()
         self._spent = 0.0
 
     def cpu_s(self) -> float:
-        return time.process_time() - self._t0 - self._spent
+        return self._clock() - self._t0 - self._spent
 
     def add(self, label: str, make: Callable[[], Trajectory | None]) -> None:
         """Record ``make()`` (a Trajectory, or None for no answer yet) under ``label``; unusable
         trajectories (:meth:`Trajectory.check`) are skipped."""
         if not self.enabled:
             return
-        now, c0 = self.cpu_s(), time.process_time()
+        now, c0 = self.cpu_s(), self._clock()
         traj = make()
         if traj is not None and traj.check() is None:
             self.checkpoints.append(Checkpoint(now, traj, label))
-        self._spent += time.process_time() - c0
+        self._spent += self._clock() - c0
+
+    def drop_answer(self, answer: Trajectory | None) -> list[Checkpoint]:
+        """The checkpoints without a last one that is ``answer`` itself (SolverOutput.trajectory)."""
+        if self.checkpoints and answer is not None and self.checkpoints[-1].trajectory is answer:
+            self.checkpoints.pop()
+        return self.checkpoints
 
 
 @dataclass

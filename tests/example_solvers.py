@@ -4,6 +4,7 @@
 "Add your own solver")."""
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -11,17 +12,24 @@ from mintex.solvers import Solver, register
 from mintex.trajectory import SolverOutput, Trajectory
 
 
+@dataclass
+class StraightLineConfig:
+    n: int = 101  # samples of the returned path
+    sleep: float = 0.0  # seconds to wait before answering (preset slow: a solver that outlasts a timeout)
+
+
 @register
 class StraightLine(Solver):
     name = "straight-line"
     description = "the straight line at full speed (a baseline, optimal only in uniform fields)"
-    presets = ("default", "slow")
+    config_class = StraightLineConfig
+    preset_overrides = {"default": {}, "slow": {"sleep": 60.0}}
+    option_bounds = {"n": 2, "sleep": 0.0}
 
     def solve(self, problem):
-        if self.preset == "slow":
-            time.sleep(float(self.options.get("sleep", 60)))
+        time.sleep(self.cfg.sleep)
         tf = problem.distance / problem.speed
-        t = np.linspace(0.0, tf, 101)
+        t = np.linspace(0.0, tf, self.cfg.n)
         x = problem.x0 + np.outer(t / tf, problem.xf - problem.x0)
         d = problem.xf - problem.x0
         return SolverOutput("ok", "straight line", Trajectory(t, x, np.full(t.size, np.arctan2(d[1], d[0]))))

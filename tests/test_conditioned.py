@@ -158,8 +158,7 @@ def test_conditioned_solvers_are_registered_with_honest_descriptions(name):
     entry = solvers.discover()[name]
     cls = entry.cls
     assert entry.module == "mintex.pinn.conditioned" and cls.conditioned
-    assert "preset_configs" in vars(cls) and "presets" in vars(cls)  # each solver's presets are its own
-    assert cls.presets == tuple(cls.preset_configs)
+    assert cls.presets == tuple(cls.preset_overrides)  # presets are the override dicts' names
     desc = cls.description
     assert ("start and goal" if name.endswith("-pair") else "conditioned on the start") in desc
     if name.startswith("nn-"):

@@ -95,6 +95,6 @@ def test_invalid_option_raises_option_error(options, match):
 
 def test_pinn_options_pass_through_with_the_prefix():
     s = solver("pinn-shooting", STATIC, "smoke", pinn_width=8, max_nfev=7)
-    assert s.pinn_cfg.width == 8 and s.opt.max_nfev == 7
+    assert s.pinn_cfg.width == 8 and s.cfg.max_nfev == 7
     cfg = s.config()
     assert cfg["preset"] == "smoke" and cfg["pinn_width"] == 8 and cfg["guess"] == "pinn"

@@ -146,7 +146,7 @@ def test_cli_shooting_gekko_on_a_time_varying_problem_exits_1_with_the_skip_reas
 
 def test_gekko_fallback_guesses_come_only_when_needed_and_are_new():
     g = solver("shooting-gekko", PEAK, guesses=2, fallback=3)
-    first = g._guesses(PEAK, 2, g.opt.spread)
+    first = g._guesses(PEAK, 2, g.cfg.spread)
     plain = [(x[0], False) for x in first]
     assert [(x[0], x[3]) for x in g._with_fallback(PEAK, first, lambda: False)] == plain
     every = [(x[0], x[3]) for x in g._with_fallback(PEAK, first, lambda: True)]
@@ -173,7 +173,7 @@ def test_gekko_failed_initialization_falls_back_to_the_plain_solve(monkeypatch):
 
     g = solver("shooting-gekko", UNIFORM, **GEKKO_FAST)
     tf = UNIFORM.distance / UNIFORM.speed
-    tau = np.linspace(0.0, 1.0, g.opt.nodes)
+    tau = np.linspace(0.0, 1.0, g.cfg.nodes)
     line = UNIFORM.x0 + tau[:, None] * (UNIFORM.xf - UNIFORM.x0)
     psi0 = float(np.arctan2(*(UNIFORM.xf - UNIFORM.x0)[::-1]))
     prof = np.column_stack([line, np.full(tau.size, psi0), tau * tf * (UNIFORM.lam + UNIFORM.field.base)])
@@ -202,7 +202,7 @@ def test_gekko_sequential_initialization_keeps_the_seeded_extremal():
         return g.ode.integrate(z[0], z[1], 1e-10).y[:2, -1] - prob.xf
 
     z = least_squares(miss, [0.202, 2.82]).x
-    tau = np.linspace(0.0, 1.0, g.opt.nodes)
+    tau = np.linspace(0.0, 1.0, g.cfg.nodes)
     prof = g.ode.integrate(z[0], z[1], 1e-10, t_eval=tau * z[1]).y.T.copy()
     plain = g._solve_one(prob, z[0], z[1], prof, initialize=False)
     seeded = g._solve_one(prob, z[0], z[1], prof, initialize=True)

@@ -59,6 +59,33 @@ def test_recorder_skips_unusable_answers_and_keeps_its_time_off_the_clock():
     assert off.checkpoints == []
 
 
+def test_recorder_reads_the_clock_it_is_given():
+    ticks = iter([10.0, 12.0, 12.0, 12.5, 15.0, 15.0, 15.0])  # made; per add: now, before and after making
+    rec = CheckpointRecorder(clock=lambda: next(ticks))
+    rec.add("a", lambda: line(UNIFORM))
+    rec.add("b", lambda: line(UNIFORM))
+    assert [c.cpu_s for c in rec.checkpoints] == [2.0, 4.5]  # 15 - 10 less the 0.5 s spent recording "a"
+    assert rec.drop_answer(rec.checkpoints[-1].trajectory) == rec.checkpoints and len(rec.checkpoints) == 1
+
+
+def test_reference_records_its_coarse_starts_and_keeps_the_answer():
+    pytest.importorskip("casadi")
+    pytest.importorskip("skfmm")
+    solvers.discover()
+    opts = {"N": 30, "N_fine": 60, "fmm_grid": 101, "bends": [0.3, -0.3], "bound": False}
+    on = solvers.get("reference")(PEAK, None, opts).run(PEAK)
+    off = solvers.get("reference")(PEAK, None, {**opts, "checkpoints": False}).run(PEAK)
+    assert on.status == off.status == "ok" and off.checkpoints == []
+    assert np.array_equal(on.trajectory.x, off.trajectory.x)  # recording changes nothing
+    assert on.checkpoints and all(c.label.startswith("start ") for c in on.checkpoints)
+    assert all(c.trajectory is not on.trajectory for c in on.checkpoints)
+    times = [c.cpu_s for c in on.checkpoints]
+    assert times == sorted(times) and times[-1] <= on.info["cpu_s"]
+    scored = score_checkpoints(PEAK, on)
+    costs = [s["cost"] for s in scored]
+    assert costs[:-1] == sorted(costs[:-1], reverse=True)  # each checkpoint is the cheapest start so far
+
+
 def _row(trial, solver, cost, status="ok", feasible=True, cpu=1.0, repeat=0):
     return {"trial": trial, "solver": solver, "repeat": repeat, "status": status, "feasible": feasible,
             "cost": cost, "flown_cost": cost, "cpu_s": cpu}

@@ -19,7 +19,9 @@ pair of the field.  See docs/shooting.md.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -119,20 +121,28 @@ int mintex_batch(const casadi_real* z, casadi_real* out, long m) {{
 
 
 @dataclass(frozen=True, eq=False)
-class HeadingODE:
-    """The reduced heading ODE of one static field, integrating stacks of trajectories; bound to
-    the endpoint pair ``problem`` (``HeadingODE(problem)`` compiles the right-hand side)."""
+class _BoundODE:
+    """A compiled right-hand side of one field bound to the endpoint pair ``problem``
+    (``Kind(problem)`` compiles it with the subclass's ``compile``; ``at`` rebinds it)."""
 
     problem: Problem
     f: BatchFunction | None = None  # the compiled right-hand side (built when not given)
+    compile: ClassVar[Callable]
 
     def __post_init__(self):
         if self.f is None:
-            object.__setattr__(self, "f", BatchFunction(compile_static_rhs(self.problem)))
+            object.__setattr__(self, "f", BatchFunction(type(self).compile(self.problem)))
 
-    def at(self, problem: Problem) -> HeadingODE:
+    def at(self, problem: Problem):
         """The same compiled ODE bound to ``problem``, another endpoint pair of the field."""
-        return HeadingODE(problem, self.f)
+        return type(self)(problem, self.f)
+
+
+@dataclass(frozen=True, eq=False)
+class HeadingODE(_BoundODE):
+    """The reduced heading ODE of one static field, integrating stacks of trajectories."""
+
+    compile = staticmethod(compile_static_rhs)
 
     def rhs(self, t, y):
         m = y.size // 4
@@ -154,20 +164,10 @@ class HeadingODE:
 
 
 @dataclass(frozen=True, eq=False)
-class CostateODE:
-    """The state/co-state system of one field, integrating stacks of trajectories from the start
-    of the endpoint pair ``problem`` (``CostateODE(problem)`` compiles the right-hand side)."""
+class CostateODE(_BoundODE):
+    """The state/co-state system of one field, integrating stacks of trajectories from the start."""
 
-    problem: Problem
-    f: BatchFunction | None = None  # the compiled right-hand side (built when not given)
-
-    def __post_init__(self):
-        if self.f is None:
-            object.__setattr__(self, "f", BatchFunction(compile_costate_rhs(self.problem)))
-
-    def at(self, problem: Problem) -> CostateODE:
-        """The same compiled ODE bound to ``problem``, another endpoint pair of the field."""
-        return CostateODE(problem, self.f)
+    compile = staticmethod(compile_costate_rhs)
 
     def integrate(self, p0, t_end, rtol, t_eval=None, dense=False):
         """Integrate every row of ``p0`` (m, 2) from the start to ``t_end`` (DOP853, atol = rtol);

@@ -43,18 +43,18 @@ from mintex.baselines._shooting.wall_geometry import (
 from mintex.problem import Problem
 
 if TYPE_CHECKING:
-    from mintex.baselines._shooting.wall_sweep import Pending, Seed
+    from mintex.baselines._shooting.wall_sweep import Pending
     from mintex.baselines.shooting_scipy import ShootingOptions
 
 
 @dataclass
-class WallArc:
-    """A converged interior arc that leaves a wall tangentially.
+class Seed:
+    """An interior arc that leaves a wall tangentially, as the wall sweep finds it (approximate).
 
     It is integrated forward from the wall point P(s) of ``fan`` (a wall fan) for ``t`` seconds
     and ends on ``target``: the start (an entry arc, flown backwards), the goal (an exit arc) or a
     tangential arrival on a wall (a wall-to-wall arc) at position ``s2`` along it, heading
-    ``sign2`` times its e."""
+    ``sign2`` times its e; ``cost`` is its J."""
 
     fan: int
     target: int
@@ -63,6 +63,12 @@ class WallArc:
     cost: float
     s2: float = float("nan")
     sign2: int = 0
+
+
+@dataclass
+class WallArc(Seed):
+    """Such an arc converged (its shooting conditions polished)."""
+
     orig: WallArc | None = None  # a reversed wall-to-wall arc: the arc it is, flown backwards
     residual: float = 0.0  # of its polished shooting conditions
 

@@ -29,7 +29,7 @@ from mintex.baselines._shooting.sweep import (
     segments,
     winding,
 )
-from mintex.baselines._shooting.wall_chains import rank_pending
+from mintex.baselines._shooting.wall_chains import Seed, rank_pending
 from mintex.baselines._shooting.wall_geometry import (
     WALL_FANS,
     Fan,
@@ -72,18 +72,6 @@ class Event(NamedTuple):
     k: int  # the sample index (how far new rays must go)
     s2: float = float("nan")  # wall targets: approximate arrival on the wall,
     sign2: int = 0  # and the heading there (sign of e)
-
-
-class Seed(NamedTuple):
-    """The seed of a wall arc: from (fan, s) for t to target, approximate cost and arrival."""
-
-    fan: int
-    target: int
-    s: float
-    t: float
-    cost: float
-    s2: float = float("nan")
-    sign2: int = 0
 
 
 class Pending(NamedTuple):

@@ -16,7 +16,7 @@ endpoint pair of the field.
 
 Configs: :class:`ConditionedConfig` (network, supervised fit, answers; the ``nn-*`` options)
 and :class:`PMPConfig` (adds the co-state network and the PMP stage; the ``pinn-*`` options).
-Each solver class holds its own presets (``preset_configs``).
+The presets (``preset_overrides``) are those of the kind: ``NN_PRESETS``, ``PINN_PRESETS``.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from mintex.options import OptionError, apply_options, check_at_least, check_choice
+from mintex.options import OptionError, check_at_least, check_choice
 from mintex.pinn.conditioned_model import PROBLEM_KEYS, answer, load_checkpoint, save_checkpoint
 from mintex.pinn.conditioned_train import train_model
 from mintex.problem import Problem
@@ -123,40 +123,26 @@ class _Conditioned(Solver):
     seed_option = "seed"  # the training's seed: one training per repeat (mintex.solvers.Solver)
     requires = ("torch",)
     kind: ClassVar[str] = "pair"
-    config_class: ClassVar[type] = ConditionedConfig
-    preset_configs: ClassVar[dict[str, dict]] = {}
-    bounds: ClassVar[dict] = {"width": 1, "depth": 1, "warm_epochs": 1, "warm_batch": 1, "warm_goals": 1,
-                              "warm_paths": 1, "warm_grid": 11, "min_separation": 0.0, "n_out": 2,
-                              "candidates": 0, "candidate_radius": 0.0, "candidate_n_tau": 3}
-
-    @classmethod
-    def check_options(cls, preset, options):
-        """The resolved config of ``preset`` with ``options`` applied; OptionError for an unknown
-        key, a wrong type or a value out of range."""
-        preset = preset or cls.presets[0]
-        if preset not in cls.preset_configs:
-            raise ValueError(f"preset {preset!r}: {cls.name} has presets {', '.join(cls.preset_configs)}")
-        cfg = apply_options(cls.config_class(**cls.preset_configs[preset]), options, skip=SOLVER_OPTIONS,
-                            context=f" for {cls.name}")
-        cls.validate(cfg)
-        return cfg
+    config_class = ConditionedConfig
+    option_skip = SOLVER_OPTIONS  # handled by the solver (checkpoint file, ...), not fields of the config
+    option_bounds = {"width": 1, "depth": 1, "warm_epochs": 1, "warm_batch": 1, "warm_goals": 1, "warm_paths": 1,
+                     "warm_grid": 11, "min_separation": 0.0, "n_out": 2, "candidates": 0, "candidate_radius": 0.0,
+                     "candidate_n_tau": 3}
 
     @classmethod
     def validate(cls, cfg) -> None:
-        """OptionError unless every value of ``cfg`` is in range for this solver (``bounds``)."""
         check_choice("dtype", cfg.dtype, ("float32", "float64"))
-        check_at_least(cfg, cls.bounds)
 
     @classmethod
     def config_from_dict(cls, stored: dict):
         """A stored (checkpoint) config as this solver's config, checked like options."""
         cfg = cls.config_class(**stored)
+        check_at_least(cfg, cls.option_bounds)
         cls.validate(cfg)
         return cfg
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
-        self.cfg = self.check_options(self.preset, self.options)
         self.models: dict = {}  # goal (or None for -pair) -> (model, train_info)
         ckpt = self.options.get("checkpoint")
         if ckpt:
@@ -237,15 +223,18 @@ class _Supervised(_Conditioned):
 
     requires = ("torch", "skfmm")
     config_class = ConditionedConfig
+    preset_overrides = NN_PRESETS
 
 
 class _PhysicsInformed(_Conditioned):
     """``pinn-*``: a PMP stage that trains every parameter (after an optional warm start)."""
 
     config_class = PMPConfig
-    bounds = {**_Conditioned.bounds, "warm_epochs": 0, "costate_width": 1, "costate_depth": 1, "batch": 1,
-              "n_tau": 2, **dict.fromkeys(("lr_final", "w_cost", "w_kinematics", "w_costate", "w_hamiltonian",
-                                           "w_l2", "w_box"), 0.0)}
+    preset_overrides = PINN_PRESETS
+    option_bounds = {**_Conditioned.option_bounds, "warm_epochs": 0, "costate_width": 1, "costate_depth": 1,
+                     "batch": 1, "n_tau": 2,
+                     **dict.fromkeys(("lr_final", "w_cost", "w_kinematics", "w_costate", "w_hamiltonian", "w_l2",
+                                      "w_box"), 0.0)}
 
     @classmethod
     def validate(cls, cfg) -> None:
@@ -263,8 +252,6 @@ class NnX0(_Supervised):
     name = "nn-x0"
     order, plot_rank = 9, 4  # ranks: see mintex.solvers.Solver
     kind = "x0"
-    preset_configs = {k: dict(v) for k, v in NN_PRESETS.items()}
-    presets = tuple(preset_configs)
     description = ("network conditioned on the start (one field and goal), trained on fast-marching paths "
                    "(supervised), not on the PMP conditions")
 
@@ -274,8 +261,6 @@ class NnPair(_Supervised):
     name = "nn-pair"
     order, plot_rank = 10, 3  # ranks: see mintex.solvers.Solver
     kind = "pair"
-    preset_configs = {k: dict(v) for k, v in NN_PRESETS.items()}
-    presets = tuple(preset_configs)
     description = ("network conditioned on start and goal (one field), trained on fast-marching paths "
                    "(supervised), not on the PMP conditions")
 
@@ -285,8 +270,6 @@ class PinnX0(_PhysicsInformed):
     name = "pinn-x0"
     order, plot_rank = 7, 1  # ranks: see mintex.solvers.Solver
     kind = "x0"
-    preset_configs = {k: dict(v) for k, v in PINN_PRESETS.items()}
-    presets = tuple(preset_configs)
     description = ("PINN conditioned on the start (one field and goal): fast-marching warm start (preset fast; "
                    "none in line), then every parameter trained on the PMP losses L1, L3-L7 + cost")
 
@@ -296,8 +279,6 @@ class PinnPair(_PhysicsInformed):
     name = "pinn-pair"
     order, plot_rank = 8, 0  # ranks: see mintex.solvers.Solver
     kind = "pair"
-    preset_configs = {k: dict(v) for k, v in PINN_PRESETS.items()}
-    presets = tuple(preset_configs)
     description = ("PINN conditioned on start and goal (one field): fast-marching warm start (preset fast; "
                    "none in line), then every parameter trained on the PMP losses L1, L3-L7 + cost")
 

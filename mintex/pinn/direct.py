@@ -99,20 +99,10 @@ class DirectConfig:
     checkpoint_every: int = 200  # L-BFGS evaluations between checkpoints (0 = stage ends only)
 
 
-@dataclass
-class SmokeDirectConfig(DirectConfig):
-    """A few-second run for smoke tests: one detour, a handful of iterations."""
-
-    width: int = 16  # tiny nets
-    detours: tuple = (0.0,)  # straight-line start only
-    s_detours: tuple = ()  # no S-curves
-    path_iters: int = 30  # a few path iterations
-    refine_iters: int = 10  # a few refinement iterations
-    fit_iters: int = 20  # a few pre-fit iterations
-    adam_epochs: int = 10  # a few Adam epochs
-    head_iters: int = 10  # a few head iterations
-    pmp_iters: int = 30  # a few PMP iterations
-    n_points: int = 128  # coarse collocation
+# Preset "smoke": a few-second run for smoke tests: tiny nets, the straight-line start only, a handful of
+# iterations per stage, coarse collocation.
+SMOKE = {"width": 16, "detours": (0.0,), "s_detours": (), "path_iters": 30, "refine_iters": 10, "fit_iters": 20,
+         "adam_epochs": 10, "head_iters": 10, "pmp_iters": 30, "n_points": 128}
 
 
 def _path_stage(problem, cfg, models, tau_all, history, t0):

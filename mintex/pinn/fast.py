@@ -103,18 +103,9 @@ class FastPinnConfig:
     checkpoint_every: int = 200  # refinement L-BFGS evaluations between checkpoints (0 = stage ends only)
 
 
-@dataclass
-class SmokePinnConfig(FastPinnConfig):
-    """A few-second ``fast`` run for smoke tests (quality irrelevant)."""
-
-    width: int = 16
-    detours: tuple = (0.0, 0.5)
-    s_detours: tuple = ()
-    candidate_iters: int = 15
-    refine_iters: int = 20
-    init_iters: int = 10
-    n_points: int = 128
-    candidate_points: int = 64
+# Preset "smoke": a few-second ``fast`` run for smoke tests (quality irrelevant).
+SMOKE = {"width": 16, "detours": (0.0, 0.5), "s_detours": (), "candidate_iters": 15, "refine_iters": 20,
+         "init_iters": 10, "n_points": 128, "candidate_points": 64}
 
 
 def _stage_value(values, i, default=1.0):

@@ -12,19 +12,30 @@
 
 from __future__ import annotations
 
-from mintex.options import OptionError, apply_options, check_at_least, check_choice
+from typing import NamedTuple
+
+from mintex.options import OptionError, build_config, check_choice
+from mintex.pinn import direct, fast
 from mintex.pinn.common import TrainResult, device_of
-from mintex.pinn.direct import DirectConfig, SmokeDirectConfig, train_direct
-from mintex.pinn.fast import FastPinnConfig, SmokePinnConfig, train_fast_pinn
+from mintex.pinn.direct import DirectConfig, train_direct
+from mintex.pinn.fast import FastPinnConfig, train_fast_pinn
 from mintex.pinn.losses import TERM_NAMES
 from mintex.pinn.networks import cpu_threads
 from mintex.pinn.paper import PaperConfig, train_paper
 from mintex.problem import Problem
 
+
+class Recipe(NamedTuple):
+    config_class: type  # the options dataclass (its defaults)
+    overrides: dict  # the preset: overrides of those defaults
+    trainer: object  # train(problem, cfg) -> TrainResult
+
+
 RECIPES = {
-    "pinn": {"fast": (FastPinnConfig, train_fast_pinn), "paper": (PaperConfig, train_paper),
-             "smoke": (SmokePinnConfig, train_fast_pinn)},
-    "neural-direct": {"default": (DirectConfig, train_direct), "smoke": (SmokeDirectConfig, train_direct)},
+    "pinn": {"fast": Recipe(FastPinnConfig, {}, train_fast_pinn), "paper": Recipe(PaperConfig, {}, train_paper),
+             "smoke": Recipe(FastPinnConfig, fast.SMOKE, train_fast_pinn)},
+    "neural-direct": {"default": Recipe(DirectConfig, {}, train_direct),
+                      "smoke": Recipe(DirectConfig, direct.SMOKE, train_direct)},
 }
 
 # Smallest allowed value of the size and count options (those a config has).
@@ -38,9 +49,12 @@ _AT_LEAST = {"n_points": 2, "n_out": 2, "width": 1, "depth": 1, "state_width": 1
 def make_config(preset: str, options: dict | None = None, method: str = "pinn"):
     """The preset's config with ``options`` applied; unknown keys, bad types or values out of
     range raise OptionError."""
-    if preset not in RECIPES[method]:
-        raise OptionError(f"preset {preset!r}: choose from {', '.join(RECIPES[method])}")
-    cfg = apply_options(RECIPES[method][preset][0](), options, context=f" for preset {preset}")
+    recipes = RECIPES[method]
+    if preset not in recipes:
+        raise OptionError(f"preset {preset!r}: choose from {', '.join(recipes)}")
+    recipe = recipes[preset]
+    cfg = build_config(recipe.config_class, {preset: recipe.overrides}, preset, options, bounds=_AT_LEAST,
+                       context=f" for preset {preset}")
     check_choice("device", cfg.device, ("auto", "cpu", "cuda"))
     if cfg.device == "cuda":
         import torch
@@ -50,7 +64,6 @@ def make_config(preset: str, options: dict | None = None, method: str = "pinn"):
     check_choice("dtype", cfg.dtype, ("float32", "float64"))
     check_choice("derivatives", cfg.derivatives, ("tangent", "autograd") if isinstance(cfg, PaperConfig)
                  else ("tangent", "jvp"))
-    check_at_least(cfg, _AT_LEAST)
     if getattr(cfg, "path_points", 0) == 1:
         raise OptionError("option path_points = 1: must be 0 (= n_points) or >= 2")
     if isinstance(cfg, FastPinnConfig):
@@ -70,6 +83,6 @@ def make_config(preset: str, options: dict | None = None, method: str = "pinn"):
 
 def train(problem: Problem, preset: str, cfg, method: str = "pinn") -> TrainResult:
     """Train with the preset's recipe (CPU threads set to ``cfg.threads`` for the duration)."""
-    trainer = RECIPES[method][preset][1]
+    trainer = RECIPES[method][preset].trainer
     with cpu_threads(cfg.threads, device_of(cfg)):
         return trainer(problem, cfg)

@@ -10,8 +10,6 @@ co-states fitted to the frozen path afterwards (not a PINN).  docs/pinn.md has b
 
 from __future__ import annotations
 
-import dataclasses
-
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
 from mintex.trajectory import SolverOutput, Trajectory
@@ -25,20 +23,10 @@ class _PerPairNetwork(Solver):
 
     @classmethod
     def check_options(cls, preset, options):
+        """The recipe's config (:func:`mintex.pinn.recipes.make_config`: its class and presets by method)."""
         from mintex.pinn.recipes import make_config
 
         return make_config(preset or cls.presets[0], options, cls.method)
-
-    def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
-        super().__init__(problem, preset, options)
-        self.cfg = self.check_options(self.preset, self.options)
-
-    def config(self) -> dict:
-        d = dataclasses.asdict(self.cfg)
-        for k, v in d.items():
-            if isinstance(v, tuple):
-                d[k] = list(v)
-        return {"preset": self.preset, **d}
 
     def solve(self, problem: Problem) -> SolverOutput:
         from mintex.pinn.recipes import train
