@@ -67,6 +67,7 @@ class PinnShooting(Solver):
     preset_overrides = {"fast": {}, "smoke": {}}  # the PINN's presets (its own options are the same in both)
     option_bounds = {"max_nfev": 1, "n_out": 2}
     seed_option = "pinn_seed"  # the PINN guess's torch seed (mintex.solvers.Solver)
+    seed_at_solve = True  # each solve trains its PINN from scratch
     description = "per-pair PINN guess of p(0), tf polished by co-state shooting (least_squares LM)"
 
     @classmethod
@@ -107,6 +108,10 @@ class PinnShooting(Solver):
 
     def config(self) -> dict:
         return {**super().config(), **{PREFIX + k: v for k, v in as_json(self.pinn_cfg).items()}}
+
+    def reseed(self, seed: int) -> None:
+        super().reseed(seed)
+        self.pinn_cfg = self.pinn_config(self.preset, self.options)
 
     def _line_guess(self, problem: Problem):
         c0 = float(threat.value(problem.field, problem.x0[0], problem.x0[1], 0.0))

@@ -9,8 +9,9 @@ the order they finish.  A local pool worker dies with the runner however the run
 
 A repeated stochastic solve gets its seed as the option its solver names in ``seed_option``
 (:class:`mintex.solvers.Solver`; ``spec["seeding"]``:
-"trial" derives it per trial and repeat, and the solver is rebuilt for each solve; "build" derives
-it per repeat, for solvers that train once and answer every pair, and keeps one build per repeat).
+"trial" derives it per trial and repeat: a ``seed_at_solve`` solver keeps one build and is reseeded
+for each solve, any other is rebuilt for each; "build" derives it per repeat, for solvers that train
+once and answer every pair, and keeps one build per repeat).
 """
 
 from __future__ import annotations
@@ -87,11 +88,12 @@ def _solve(spec: dict, problem: Problem, label: str, seed: int | None):
         reason = f"skip() raised {type(exc).__name__}: {exc}"
     if reason:
         return SolverOutput("failed", f"skipped: {reason}"), None, 0.0, True, {}
-    w = _worker_for(spec, label, seed)
+    at_solve = seed is not None and cls.seed_at_solve and spec["seeding"].get(label) == "trial"
+    w = _worker_for(spec, label, None if at_solve else seed)  # a seed_at_solve solver: one build, reseeded
     if not w.alive and w.build_error:
         out, wall = SolverOutput.failed(w.build_error), 0.0
     else:
-        out, wall = w.solve(problem, spec["timeout"])
+        out, wall = w.solve(problem, spec["timeout"], seed if at_solve else None)
     return out, w.build_time_s, wall, False, {"config": w.config, "versions": w.versions}
 
 

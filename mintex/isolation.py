@@ -174,9 +174,11 @@ def _child(conn, name, problem, preset, options, parent_pid=None, tmpdir=None,
             return
         if msg[0] == "stop":
             return
-        prob = msg[1]
+        prob, seed = msg[1], msg[2]
         t0 = time.perf_counter()
         try:
+            if seed is not None:
+                solver.reseed(seed)
             out = solver.run(prob)
         except BaseException as exc:  # noqa: BLE001 - SystemExit & co. in a solver: a failed row
             out = SolverOutput.failed(f"{type(exc).__name__}: {exc}"[:500],
@@ -275,12 +277,14 @@ class SolverWorker:
         self.close()
 
     # -- solving ---------------------------------------------------------------------
-    def solve(self, problem: Problem, timeout: float | None = None) -> tuple[SolverOutput, float]:
-        """Solve one pair; returns (output, solve wall seconds)."""
+    def solve(self, problem: Problem, timeout: float | None = None,
+              seed: int | None = None) -> tuple[SolverOutput, float]:
+        """Solve one pair (with ``seed``: :meth:`mintex.solvers.Solver.reseed` first); returns (output, solve
+        wall seconds)."""
         if not self.alive and not self.start():
             return SolverOutput.failed(self.build_error or "build failed"), 0.0
         t0 = time.perf_counter()
-        self.conn.send(("solve", problem))
+        self.conn.send(("solve", problem, seed))
         if not self.conn.poll(timeout):
             wall = time.perf_counter() - t0
             self.close()

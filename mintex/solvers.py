@@ -74,6 +74,9 @@ class Solver:
     # Stochastic solvers name the option that takes their random seed (mintex.compare --repeats derives
     # one per repeat); None: deterministic, run once whatever --repeats asks.
     seed_option: ClassVar[str | None] = None
+    # The seed only matters to solve (nothing random is built): a repeat's seed goes with each solve to one
+    # build (:meth:`reseed`) instead of a build per seed.
+    seed_at_solve: ClassVar[bool] = False
     # Build and solve on mintex.scaling.nondimensional(problem), answers mapped back (module docstring).
     # Conditioned networks never do: a model is trained on, and a checkpoint must match, the problem as given.
     nondimensional: ClassVar[bool] = True
@@ -135,6 +138,12 @@ class Solver:
         """The option that takes this configuration's random seed, None when nothing is random in it
         (``seed_option`` by default; a solver whose options can remove all randomness overrides this)."""
         return cls.seed_option
+
+    def reseed(self, seed: int) -> None:
+        """Solve from now on with ``seed`` as ``seed_option`` (a ``seed_at_solve`` solver; the config is
+        resolved again, so it is as if built with that seed)."""
+        self.options = {**self.options, self.seed_option: seed}
+        self.cfg = self.check_options(self.preset, self.options)
 
     @classmethod
     def skip(cls, problem: Problem) -> str | None:

@@ -161,10 +161,19 @@ class FakeNoisy(_Fake):
 
     name = "fake-noisy"
     seed_option = "seed"
+    seed_at_solve = True  # a repeat's seed reaches one build through reseed
 
     def solve(self, problem):
         return SolverOutput("ok", "seeded arc", arc(problem, _seeded_angle(self.options.get("seed", 0))),
                             iterations=1)
+
+
+@register
+class FakeNoisyBuilt(FakeNoisy):
+    """fake-noisy built anew for every seed (the default for a stochastic solver)."""
+
+    name = "fake-noisy-built"
+    seed_at_solve = False
 
 
 class FakeTrained(_Fake):

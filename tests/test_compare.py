@@ -391,8 +391,9 @@ def test_existing_run_needs_resume_and_same_config(tmp_path, uniform, capsys, mo
 # -- repeats and variants --------------------------------------------------------------------
 HAS_CHECKPOINTS = "fake-checkpoints" in solvers.available()
 REPEATS = 2
-REPEAT_TRIALS = 2  # kept small: a per-solve seed rebuilds the solver (a new process) for every solve
-REPEAT_SOLVERS = ["fake-noisy", "fake-trained", "fake-slow", "fake-line:smoke",
+STOCHASTIC = ("fake-noisy", "fake-noisy-built", "fake-trained")
+REPEAT_TRIALS = 2  # kept small: fake-noisy-built is rebuilt (a new process) for every solve
+REPEAT_SOLVERS = ["fake-noisy", "fake-noisy-built", "fake-trained", "fake-slow", "fake-line:smoke",
                   *(["fake-checkpoints"] if HAS_CHECKPOINTS else [])]
 
 
@@ -425,14 +426,16 @@ def test_repeat_rows_seeds_and_deltas(repeat_run):
     rows = rows_of(repeat_run)
     keys = [(r["trial"], r["solver"], r["repeat"]) for r in rows]
     per_trial = [(s, k) for s in REPEAT_SOLVERS
-                 for k in range(REPEATS if s in ("fake-noisy", "fake-trained") else 1)]
+                 for k in range(REPEATS if s in STOCHASTIC else 1)]
     assert keys == [(t, s, k) for t in range(REPEAT_TRIALS) for s, k in per_trial]  # deterministic: 1 repeat
     by = {(r["trial"], r["solver"], r["repeat"]): r for r in rows}
     for t in range(REPEAT_TRIALS):
         for k in range(REPEATS):
-            assert by[t, "fake-noisy", k]["solver_seed"] == derive_seed(4, "fake-noisy", k, t)
+            for s in ("fake-noisy", "fake-noisy-built"):  # reseeded at each solve, or built per seed
+                assert by[t, s, k]["solver_seed"] == derive_seed(4, s, k, t)
             assert by[t, "fake-trained", k]["solver_seed"] == derive_seed(4, "fake-trained", k)  # one per repeat
         assert by[t, "fake-noisy", 0]["cost"] != by[t, "fake-noisy", 1]["cost"]
+        assert by[t, "fake-noisy-built", 0]["cost"] != by[t, "fake-noisy-built", 1]["cost"]
         assert by[t, "fake-slow", 0]["solver_seed"] is None and by[t, "fake-slow", 0]["delta"] == 0.0
         line = by[t, "fake-line:smoke", 0]
         assert line["preset"] == "smoke" and line["delta"] == 0.0 and line["delta_paper_vs"] == "fake-slow"
@@ -445,7 +448,7 @@ def test_repeat_rows_seeds_and_deltas(repeat_run):
     names = {p.name for p in repeat_run.rglob("*") if p.is_file()}
     assert "fake-line@smoke.npz" in names and not any(":" in n for n in names)  # no ':' in a file name
     config = json.loads((repeat_run / "config.json").read_text())
-    assert config["solver_repeats"] == {s: REPEATS if s in ("fake-noisy", "fake-trained") else 1
+    assert config["solver_repeats"] == {s: REPEATS if s in STOCHASTIC else 1
                                         for s in REPEAT_SOLVERS}
 
 

@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -176,3 +177,17 @@ def test_a_pool_worker_stops_its_solver_processes_when_it_exits(tmp_path):
     p.start()
     p.join(60)
     assert p.exitcode == 0 and marker.read_text() == "closed"
+
+
+def test_a_reseeded_solve_is_the_solve_of_a_build_with_that_seed(monkeypatch):
+    monkeypatch.setenv("MINTEX_SOLVERS", "tests.fake_solvers")
+    prob = paper_problem()
+    with SolverWorker("fake-noisy", prob) as w:
+        assert w.start(), w.build_error
+        pid = w.proc.pid
+        a, _ = w.solve(prob, 30, seed=5)
+        b, _ = w.solve(prob, 30, seed=7)
+        assert a.status == b.status == "ok" and w.proc.pid == pid  # one build answered both
+    with SolverWorker("fake-noisy", prob, options={"seed": 7}) as fresh:
+        c, _ = fresh.solve(prob, 30)
+    assert not np.array_equal(a.trajectory.x, b.trajectory.x) and np.array_equal(b.trajectory.x, c.trajectory.x)

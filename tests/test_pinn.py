@@ -21,6 +21,7 @@ from mintex.pinn.recipes import make_config, train  # noqa: E402
 from mintex.presets import paper_problem  # noqa: E402
 from mintex.problem import Field, Problem  # noqa: E402
 from mintex.trajectory import Trajectory  # noqa: E402
+from tests.known_problems import PEAK  # noqa: E402
 
 LAM, BASE, V = 0.5, 2.0, 10.0
 
@@ -209,3 +210,21 @@ def test_paper_tangent_terms_equal_the_autograd_ones():
         ref, _ = paper_terms(prob, model, tau.clone().requires_grad_(True), "autograd")
         for k in ref:
             assert float(fwd[k]) == pytest.approx(float(ref[k]), rel=1e-10, abs=1e-300), (field, k)
+
+
+@pytest.mark.parametrize("name, key, small", [
+    ("pinn", "seed", {"candidate_iters": 5, "refine_iters": 5, "n_points": 32, "candidate_points": 32}),
+    ("pinn-shooting", "pinn_seed", {"pinn_candidate_iters": 5, "pinn_refine_iters": 5, "pinn_n_points": 32}),
+])
+def test_a_reseeded_network_answers_as_one_built_with_that_seed(name, key, small):
+    """What lets a repeated per-pair network keep one build (Solver.seed_at_solve)."""
+    solvers.discover()
+    cls = solvers.get(name)
+    assert cls.seed_at_solve and cls.seed_option == key
+    reseeded = cls(PEAK, "smoke", small)
+    reseeded.reseed(5)
+    a = reseeded.run(PEAK)
+    b = cls(PEAK, "smoke", {**small, key: 5}).run(PEAK)
+    c = cls(PEAK, "smoke", small).run(PEAK)
+    assert a.status == b.status == "ok" and reseeded.config()[key] == 5
+    assert np.array_equal(a.trajectory.x, b.trajectory.x) and not np.array_equal(a.trajectory.x, c.trajectory.x)

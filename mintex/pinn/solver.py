@@ -18,6 +18,7 @@ from mintex.trajectory import SolverOutput, Trajectory
 class _PerPairNetwork(Solver):
     handles = ("static", "time_varying")
     seed_option = "seed"  # torch seed of each training (mintex.solvers.Solver)
+    seed_at_solve = True  # each solve trains from scratch: the seed can change between solves
     requires = ("torch",)
     method = "pinn"
 
