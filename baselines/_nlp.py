@@ -1,36 +1,15 @@
 """The shared direct transcription: CasADi Opti + Ipopt, Hermite-Simpson, free final time.
 
-Minimize J = int_0^tf (lam + c(x, t)) dt subject to dx/dt = v (cos psi, sin psi),
-x(0) = start, x(tf) = goal, x in the workspace box.  Time is scaled to tau in
-[0, 1] (t = tau tf, tf a decision variable), the mesh has N equal intervals of
-length h = tf / N, and the compressed Hermite-Simpson rule is used:
-
-    x_m,k   = (x_k + x_k+1)/2 + h/8 (f_k - f_k+1)              (midpoint state)
-    x_k+1   = x_k + h/6 (f_k + 4 f_m,k + f_k+1)                (defect = 0)
-    J       = sum_k h/6 (L_k + 4 L_m,k + L_k+1),  L = lam + c   (Simpson quadrature)
-
-with headings psi at the nodes and at the interval midpoints as the controls.
-The NLP is declared once per field with ``casadi.Opti`` (:class:`Transcription`)
-and handed to one Ipopt instance (``nlpsol``, ``expand=True``, MUMPS); start and
-goal enter as bounds on the first and last node, so each solve only changes
-those bounds and the initial guess, never the NLP.
-The threat c and the kinematics come from :mod:`mintex.threat` and :func:`mintex.pmp.velocity`
-evaluated on CasADi symbols.
-
-A converged solution is accepted only if its headings, integrated through the
-kinematics, end within ``replay_tol`` (1 cm) of the goal: on time-varying fields
-Hermite-Simpson admits chattering headings (node and midpoint headings apart)
-that fake a lower speed, and such solutions are rejected as not converged.
-
-Co-states: with CasADi's Lagrangian f + mu^T g, the multiplier mu_k of the k-th
-defect satisfies (mu_k - mu_k-1)/h ~ grad c, i.e. p(t_m,k) ~ -mu_k (the paper's
-p with dp/dt = -grad c).  Node values come from a cubic spline through the
-midpoint values (plain neighbour averages are only second order and show up as
-noise in dp/dt).
+:class:`Transcription` declares the NLP once per field (compressed Hermite-Simpson on N equal
+intervals of scaled time, headings at the nodes and midpoints as controls, co-states from the defect
+multipliers); a solve only changes the start/goal bounds and the initial guess.  :func:`start_paths`,
+:func:`multistart` and :func:`mesh_sweep` are the multi-start of ``collocation`` and ``reference``.
 
     tr = Transcription(problem, N=100)
     res = tr.solve(start, goal, tr.guess_from_path(start, goal, path))
     res.trajectory, res.cost, res.success, res.message
+
+See docs/classical.md (the shared helpers, Co-states).
 """
 
 from __future__ import annotations
@@ -106,7 +85,15 @@ def resample(path: np.ndarray, s: np.ndarray) -> np.ndarray:
 
 
 class Transcription:
-    """One Hermite-Simpson NLP for a field; solve it for many endpoint pairs."""
+    """One Hermite-Simpson NLP for a field; solve it for many endpoint pairs.
+
+    Time t = tau tf (tf a decision variable), N equal intervals of length h = tf / N, compressed form::
+
+        x_m,k   = (x_k + x_k+1)/2 + h/8 (f_k - f_k+1)              (midpoint state)
+        x_k+1   = x_k + h/6 (f_k + 4 f_m,k + f_k+1)                (defect = 0)
+        J       = sum_k h/6 (L_k + 4 L_m,k + L_k+1),  L = lam + c   (Simpson quadrature)
+
+    Co-states: p(t_m,k) ~ -mu_k, mu_k the multiplier of the k-th defect."""
 
     def __init__(self, problem: Problem, N: int = 100, ipopt: dict | None = None,
                  replay_tol: float = REPLAY_TOL):

@@ -1,33 +1,14 @@
 """`collocation`: direct Hermite-Simpson collocation with CasADi Opti + Ipopt, multi-start.
 
-The NLP (see :mod:`mintex.baselines._nlp`) is built once per field; every endpoint pair
-only sets the start/goal parameters and an initial guess.  Each pair is solved
-from several guesses and the cheapest converged solution is returned:
-
-- ``fmm``: the fast-marching path (:mod:`mintex.eikonal`) on a coarse grid
-  (static fields: the Eikonal optimum; time-varying fields: the path for the
-  time-averaged field, a heuristic guess);
-- ``straight``: the start-goal segment;
-- ``bend+b`` / ``bend-b``: sine-shaped detours, lateral size b * |goal - start|.
-
-Co-states come from the multipliers of the collocation defects.  With
-``mesh_check=true`` the best solution is re-solved on a 2N mesh and
-``info["mesh_check"]`` reports the relative change of the NLP cost.
-
-Checkpoints (``checkpoints=true``, the default): the cheapest converged solution so far after
-each start that changes it.  ``sweep=[10,25,50]`` first solves those coarser meshes, the
-first from the first start's guess, each next from the previous solution, and records each
-one Ipopt converged ("N=10", ...; coarse meshes fail the 1 cm heading-replay test, the evaluator
-scores them); the multi-start at N then runs as without the sweep (same answer,
-later by the sweep's time).
+The NLP (:mod:`mintex.baselines._nlp`) is built once per field; each endpoint pair is solved from
+labelled guesses (``fmm``, ``straight``, ``bend+b`` / ``bend-b``) and the cheapest converged solution
+is returned, with co-states from the defect multipliers.  Presets: ``default`` solves every start,
+``fast`` stops at the first that converges.
 
     python -m mintex.solve problem.json --solver collocation [--preset fast]
         [--option N=200] [--option mesh_check=true] [--option 'bends=[0.3,-0.3,0.6]']
 
-Presets: ``default`` solves every start; ``fast`` tries the starts in order and
-stops at the first that converges (fmm, straight, bends: usually one NLP solve
-from the Eikonal seed; on time-varying fields that seed is the time-averaged
-field's path, so the answer is a local one).
+See docs/classical.md (``collocation``).
 """
 
 from __future__ import annotations

@@ -1,20 +1,14 @@
 """``pinn-shooting``: the per-pair PINN's co-states as the guess of a co-state shooting.
 
-The PINN of :mod:`mintex.pinn.recipes` is trained on the pair (preset ``fast`` or
-``smoke``, the solver's preset); its p(0) and tf seed z = (p1(0), p2(0), tf), which
-``scipy.optimize.least_squares`` (Levenberg-Marquardt) polishes on the full
-state/co-state shooting residual (x(tf) - goal, H(tf) scaled to metres; see
-:mod:`mintex.baselines._shooting.costate`), on static and time-varying fields alike.
-The answer is the integrated extremal, with its co-states; it counts only when the
-residual is below ``tol`` and the path stays in the workspace box.  With
-``guess=line`` no PINN is trained: the same LM starts from the flat-field straight
-line, p(0) = -(lam + c(x0, 0))/v * unit(xf - x0), tf = |xf - x0|/v.
+The PINN of :mod:`mintex.pinn.recipes` (preset ``fast`` or ``smoke``, the solver's preset) is trained
+on the pair; its p(0) and tf seed a Levenberg-Marquardt polish of the co-state shooting residual
+(:mod:`mintex.baselines._shooting.costate`), on static and time-varying fields alike.  ``guess=line``
+starts from the flat-field straight line instead; options ``pinn_<name>`` go to the PINN's config.
 
     python -m mintex.solve problem.json --solver pinn-shooting [--preset fast|smoke]
         [--option guess=line] [--option max_nfev=100] [--option pinn_width=32]
 
-Options prefixed ``pinn_`` go to the PINN's config without the prefix (``pinn_width=32``
--> ``width=32``) and are checked by it.
+See docs/shooting.md (``pinn-shooting``).
 """
 
 from __future__ import annotations

@@ -1,25 +1,13 @@
 """`reference`: the best-known path, with a certified lower bound of the optimum on static fields.
 
-Static fields: fast marching solves the Eikonal equation |grad T| = (lam + c)/v
-on a fine grid (:mod:`mintex.eikonal`); its traced path lies in the basin of
-the global optimum up to grid error.  That path and a set of generic guesses
-(straight line, lateral detours) are solved with the Hermite-Simpson NLP on the
-N = 100 mesh, and the ``polish`` cheapest distinct results are re-solved on a
-finer mesh (``N_fine``, default 300).  The cheapest polished solution is the
-reference, a best-known answer: a local polish of a grid seed is not a proof of
-global optimality.  What is proved is a lower bound: :mod:`mintex.lower_bound` turns the
-grid's T into a function phi with |grad phi| <= (lam + c)/v on the whole workspace, so
-J* >= phi(start) - phi(goal) = ``info["lower_bound"]``, and ``info["certified_gap"]`` =
-(J - lower_bound) / J bounds how far the reference's cost J (its NLP cost) can be above the
-optimum.  ``info["fmm_cost"]`` is the grid's estimate T(start) of the optimal cost and
-``info["fmm_gap"]`` its relative difference to the polished cost (an estimate, not a bound).
-
-Time-varying fields: no global method is used; the reference is the best of a
-wide multi-start (straight, detours of +-0.15 ... +-0.8, the fast-marching path of
-the time-averaged field) polished on the fine mesh.  It is best-known and has no
-bound (``info["lower_bound"]`` is None).
+Static fields: the fast-marching path of a fine grid (:mod:`mintex.eikonal`) and generic guesses are
+solved with the Hermite-Simpson NLP on N = 100, the ``polish`` cheapest distinct results re-solved on
+``N_fine``, and :mod:`mintex.lower_bound` gives ``info["lower_bound"]`` and ``info["certified_gap"]``.
+Time-varying fields: the best of a wide multi-start polished on the fine mesh; best-known, no bound.
 
     python -m mintex.solve problem.json --solver reference [--option N_fine=400]
+
+See docs/classical.md (``reference``, The lower bound).
 """
 
 from __future__ import annotations

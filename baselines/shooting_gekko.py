@@ -1,34 +1,13 @@
 """``shooting-gekko``: the paper's baseline, the reduced heading TPBVP solved with Gekko.
 
-Static fields only.  The boundary value problem is the paper's
-
-    x1' = v cos psi,  x2' = v sin psi,  psi' = v (cos psi dc/dx2 - sin psi dc/dx1) / (lam + c),
-
-with x(0) = start, x(tf) = goal, psi(0) and tf free.  Time is scaled to tau in [0, 1]
-with tf a Gekko FV (the usual free-final-time trick) and the cost J' = tf (lam + c)
-carried along.  Gekko minimizes the terminal miss |x(tf) - goal|^2 over psi(0)
-and tf (a solve counts as converged when the miss is below ``miss_tol``); the
-whole problem is solved by Gekko's local
-IPOPT (``GEKKO(remote=False)``: nothing leaves the machine) in simultaneous mode
-(IMODE 6) under several initial guesses for psi0; the least-cost converged path
-wins, as in the paper.  Option ``refine_nodes=4`` re-solves the winner once from its own
-path with 4 collocation nodes per interval instead of 3 (tf kept within 5 % of the winner's,
-kept only if it converges within 1 % of its cost); off by default, why: docs/shooting.md.
-The threat and the heading ODE are written once, in :mod:`mintex.threat` and
-:func:`mintex.pmp.heading_system`, which evaluate them on Gekko variables.
-
-Guesses (``seeds``): ``sweep`` (default) takes psi0, tf and the whole initial
-profile from the heading sweep of :mod:`mintex.baselines._shooting.heading_sweep`; ``uniform``
-spreads ``guesses`` headings around the start-goal direction over a straight-line
-profile (closest to the paper's description, less reliable).  When none of them converges,
-``fallback`` more are tried: first the sweep candidates whose path stays in the workspace box
-(Gekko bounds x to it), each after Gekko's sequential initialization (COLDSTART = 2), which
-keeps an exact extremal given as the profile where the plain start (derivative variables at
-0, ~tf v infeasible) lets IPOPT's first step throw it away; the first guesses stay without it
-(there the 61-point sequential simulation of a sensitive path can drift to another extremal).
-Method, options and limits: docs/shooting.md.
+Static fields only.  The heading ODE (:func:`mintex.pmp.heading_system`) on tau in [0, 1], with tf a
+Gekko FV, is solved by Gekko's local IPOPT (``GEKKO(remote=False)``, IMODE 6) minimizing the terminal
+miss, from several initial guesses (``seeds``: ``sweep`` or ``uniform``; ``fallback`` guesses when
+none converges); the least-cost converged path wins, as in the paper.
 
     python -m mintex.solve problem.json --solver shooting-gekko [--option guesses=4]
+
+See docs/shooting.md (``shooting-gekko``).
 """
 
 from __future__ import annotations

@@ -1,42 +1,15 @@
 """``shooting-scipy``: indirect shooting on the PMP conditions with scipy.
 
-Static fields use the paper's reduced heading ODE (see :mod:`mintex.baselines._shooting.ode`):
-the unknowns are the initial heading psi0 and the final time tf, the residual is
-x(tf) - goal.  Time-varying fields use the full state/co-state system: the
-unknowns are p(0) and tf, the conditions x(tf) = goal and H(tf) = 0 (the system, its
-residuals and the least_squares polish are shared: :mod:`mintex.baselines._shooting.costate`).
-
-One solve:
-
-1. sweep: fan out ``headings`` initial headings (time-varying: times each of
-   ``radii`` multiples of the H(0) = 0 co-state norm), integrate to ``horizon``
-   straight-line travel times and keep the wavefront crossings of the goal
-   (bisected, static) and the close approaches to it;
-2. static only: multiple shooting (``segments`` arcs) seeded by a Dijkstra path on a
-   grid of the workspace, solved with ``least_squares``; it reaches the extremals
-   whose endpoint is too sensitive to psi0 for the sweep;
-3. refine all sweep candidates together by damped Newton (finite-difference Jacobian
-   columns for the initial unknowns, the exact time derivative for tf);
-4. polish the cheapest distinct extremals with ``scipy.optimize.least_squares``
-   at tight tolerances (``rtol``) and return the cheapest converged one, with
-   its co-states.
-
-Checkpoints (``checkpoints=true``, the default): the cheapest Newton extremal, each polished
-extremal that is the cheapest so far, and on static fields the interior best before the wall
-search (:func:`mintex.baselines._shooting.interior.interior_extremal`); recording them changes no result.
-
-Extremals that leave the workspace are dropped (``stay_in_workspace``), because
-the box is part of the problem.
-
-Static fields also get wall-riding extremals (``boundary_arcs=True``, the default): where
-the optimum rides a wall of the box (a state constraint),
-:func:`mintex.baselines._shooting.wall_arcs.wall_extremal`
-searches interior arc -> boundary arc -> interior arc chains with tangential junctions over up
-to ``wall_chain`` walls, and the cheapest chain competes with the interior extremals.  The
-method, its options and its limits: docs/shooting.md.  Run it with::
+Static fields use the paper's reduced heading ODE, unknowns (psi0, tf): a heading sweep,
+graph-seeded multiple shooting, batched Newton and a ``least_squares`` polish, then a search for
+wall-riding extremals (``boundary_arcs``).  Time-varying fields use co-state shooting on the full
+system, unknowns (p(0), tf).  The methods live in :mod:`mintex.baselines._shooting`; this module is
+the solver adapter (options: :class:`ShootingOptions`).
 
     python -m mintex.solve problem.json --solver shooting-scipy [--option headings=36]
         [--option boundary_arcs=false] [--option wall_rays=60]
+
+See docs/shooting.md (``shooting-scipy``).
 """
 
 from __future__ import annotations

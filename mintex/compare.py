@@ -2,21 +2,14 @@
 
     python -m mintex.compare --field paper-static --trials 50 --preset fast --out runs/static
     python -m mintex.compare --field paper-time-varying --workers 2 --resume --out runs/tv
-    python -m mintex.compare --field my_field.json --solvers collocation,reference --dask local:2
     python -m mintex.compare --solvers collocation:fast,collocation,pinn:paper,pinn:fast --repeats 3 \
         --option pinn:paper.anneal=false --out runs/variants
 
-Each (trial, solver label, repeat) gives one flat row in ``runs/NAME/results.jsonl``, built by
-:mod:`mintex.rows` (see :mod:`mintex.runstore` for the folder layout and the crash-safety rules;
-:mod:`mintex.variants` for labels, options and repeats; :mod:`mintex.executors` for where the solves
-run).  Solvers are built once per worker in a killable child process (:class:`mintex.isolation.SolverWorker`);
-a solve that raises, crashes or outlives ``--timeout`` becomes a ``failed``/``timeout``
-row and the run goes on.  ``--resume`` runs only the missing (trial, solver, repeat) solves.
-SIGTERM or Ctrl-C stops the run at once: the solves in flight are abandoned (with ``--workers``
-the pool's workers and their solver processes are killed), finished rows are kept.  If the runner
-is killed outright (SIGKILL), its pool workers and their solver processes die with it.
-Every option is validated before anything is written; invalid input exits 2 with one line.
-Make the report with ``python -m mintex.report runs/NAME``.
+One flat row per (trial, solver label, repeat) in ``runs/NAME/results.jsonl``: rows by :mod:`mintex.rows`,
+the folder by :mod:`mintex.runstore`, labels and repeats by :mod:`mintex.variants`, where the solves
+run by :mod:`mintex.executors`.  Make the report with ``python -m mintex.report runs/NAME``.
+
+See docs/benchmark.md (``python -m mintex.compare``).
 """
 
 from __future__ import annotations

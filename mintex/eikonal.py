@@ -1,25 +1,15 @@
 """Fast-marching seed paths: the Eikonal equation |grad T| = (lam + c) / v solved with scikit-fmm.
 
-For a static field the optimal cost-to-go from any point to the goal is the
-viscosity solution T of |grad T(x)| = (lam + c(x)) / v, T(goal) = 0 (a vehicle at
-constant speed v pays (lam + c)/v per metre).  :func:`travel_time` computes T on a
-regular grid with fast marching (first or second order upwind, the goal carved
-out as a small disc whose inside is pre-timed), and :func:`trace_path` follows
--grad T from the start down to the goal (:func:`trace_paths`: from many starts at
-once).  Fast marching is a global method: up to grid error the traced path lies in
-the basin of the global optimum, so it is the seed the collocation solvers polish
-and the teacher of the conditioned networks (``nn-*``; the ``pinn-*`` warm start).  It lives in ``mintex``
-because solvers of both families use it (``baselines`` and ``mintex.pinn``).
+:func:`travel_time` computes the cost-to-go T to the goal on a regular grid (a time-varying field is
+frozen, e.g. at its time average: the path is then only a guess); :func:`trace_path` follows -grad T
+from the start to the goal (:func:`trace_paths`: many starts at once).  It seeds ``collocation`` and
+``reference`` and teaches the conditioned networks, hence its place in ``mintex``.
 
     T = travel_time(problem, n=301)
     path = trace_path(T, problem)          # (m, 2) from start to goal
     cost = T.at(problem.start)             # estimate of the optimal J
-    P = trace_paths(T, problem.workspace, starts, goal)   # (M, K, 2), for many starts
 
-A time-varying field can be seeded the same way from a frozen snapshot of the
-field (e.g. its time average): the path is then only a guess, not an optimum.
-``travel_time(problem, n, slowness=S)`` marches a given slowness on the grid instead
-(:mod:`mintex.lower_bound` lowers it where the grid's T is too steep for its bound).
+See docs/classical.md (the shared helpers).
 """
 
 from __future__ import annotations

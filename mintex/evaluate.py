@@ -1,41 +1,14 @@
 """The one evaluator: scores every solver's trajectory with the same code.
 
-For a :class:`~mintex.trajectory.Trajectory` it computes
+:func:`evaluate` (a :class:`~mintex.trajectory.Trajectory`) and :func:`score` (a solver's output) give
+an :class:`Evaluation`: ``cost`` on the solver's own trajectory, the paper's ``cost_paper``, the
+replay's ``terminal_miss``, ``replay_cost`` and ``flown_cost``, ``workspace_excursion``, ``feasible``
+(both within ``miss_tol``, default :func:`miss_tolerance`) and the unweighted residuals L1-L9 (missing
+co-states recovered: :func:`recover_costates`).  Every delta is computed on the credited cost
+max(``cost``, ``flown_cost``) (:func:`credited_cost`, :func:`relative_gaps`);
+:func:`score_checkpoints` scores intermediate answers the same way.
 
-- ``cost``: J = int_0^tf (lam + c(x(t), t)) dt on the solver's own trajectory
-  (cubic-spline interpolant of its samples, 5-point Gauss-Legendre per sample interval,
-  :func:`mintex.pmp.interval_rule`);
-- ``cost_paper``: the paper's right Riemann sum on the solver's own points,
-  sum_{i>=2} (t_i - t_{i-1}) (lam + c(x_i, t_i));
-- replay: psi(t) (unwrapped, cubic spline) integrated through the true kinematics
-  from the start with DOP853 (rtol = 1e-10, atol 1e-10 in units near the paper's): ``terminal_miss`` =
-  ||x_replay(tf) - goal|| and ``replay_cost`` = J along the replayed path;
-- ``flown_cost``: ``replay_cost`` plus the cost of flying on from the replay's end
-  point straight to the goal at speed v (:func:`mintex.pmp.segment_exposure`, at the times
-  tf .. tf + miss / v): the cost of a path that really flies the dynamics and really
-  reaches the goal;
-- every delta is computed on the *credited* cost max(``cost``, ``flown_cost``)
-  (:func:`credited_cost`, :func:`relative_gaps`): a solver is credited with a cost it
-  both claims and flies.  Either one alone can be undercut: a coarse trajectory that
-  does not obey the dynamics between its samples looks cheap on its own points, and a
-  replay that drifts a few millimetres out of the box along a wall (within the
-  tolerance) can look cheap when flown;
-- ``residuals``: the unweighted L1-L9 of :mod:`mintex.residuals` on 512 uniform tau
-  points.  Co-states missing from the trajectory are recovered: static fields from
-  H = 0 and dH/dpsi = 0, p = -(lam + c)/v (cos psi, sin psi); time-varying fields
-  by integrating dp/dt = -grad c backward from the same transversality value at tf.
-
-- ``workspace_excursion``: how far (metres) the solver's trajectory or its replay
-  leaves the workspace box (0 inside). The workspace is a constraint of the
-  problem: a path that cuts outside it can look cheaper than the true optimum.
-
-``feasible`` is ``terminal_miss <= miss_tol`` and ``workspace_excursion <= miss_tol``, with
-``miss_tol`` relative to the problem's scale: by default :func:`miss_tolerance`, the
-workspace's longer side / 600 (0.05 m on the paper's 30 m workspace), recorded in metres as
-``Evaluation.miss_tol``;
-:func:`relative_gaps` turns the
-credited costs of several solvers on one problem into delta = (J - J_best) / J_best.
-The measured cases behind both halves of the max: docs/evaluator.md.
+See docs/evaluator.md.
 """
 
 from __future__ import annotations
@@ -174,7 +147,9 @@ def wall_clearance(workspace, points: np.ndarray) -> float:
 
 
 def recover_costates(problem: Problem, traj: Trajectory, t: np.ndarray) -> np.ndarray:
-    """Co-states at times t for a trajectory that has none (see module docstring)."""
+    """Co-states at times t for a trajectory that has none: static fields from H = 0 and dH/dpsi = 0,
+    p = -(lam + c)/v (cos psi, sin psi); time-varying fields by integrating dp/dt = -grad c backward from
+    the same transversality value at tf."""
     v, lam, f = problem.speed, problem.lam, problem.field
     xs, psi = _spline(traj.t, traj.x), _spline(traj.t, np.unwrap(traj.psi))
     if not f.time_varying:

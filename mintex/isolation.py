@@ -1,31 +1,15 @@
 """Run a solver in a child process that can really be stopped.
 
-:class:`SolverWorker` keeps one solver built in a child process (its own process
-group, so a stuck Ipopt or Gekko's local ``apm`` binary dies with it) and solves
-endpoint pairs there one at a time.  A solve that outlives its timeout kills the
-whole group and comes back as a ``timeout`` output; an exception or a crashed
-child comes back as ``failed``.  The next solve restarts the worker (and rebuilds).
+:class:`SolverWorker` keeps one solver built in a child process (its own process group) and solves
+endpoint pairs there one at a time; only the solve is timed, in the child.  A solve past its timeout
+kills the group (``timeout``), an exception or a crashed child gives ``failed``, and the next solve
+restarts and rebuilds the worker.  The child dies with its parent, even a SIGKILLed one, and works in
+a private temporary folder that is removed when it ends.
 
     with SolverWorker("collocation", problem, preset=None, options={}) as w:
         out, wall = w.solve(problem, timeout=30)
 
-Only the ``solver.run`` (solve) call is timed (in the child); the build is timed separately.
-
-**The child dies with its parent.**  If the process that owns the worker dies (even by
-SIGKILL) the child goes too, mid-solve or not: on Linux it asks the kernel for SIGKILL when
-its parent dies (``prctl(PR_SET_PDEATHSIG)``, then checks ``os.getppid()`` in case the parent
-died before that call).  The kernel ties that signal to the parent *thread* that started the
-child, so a worker started outside the main thread (Dask runs tasks in threads), or where
-prctl is unavailable, polls ``os.getppid()`` from a daemon thread instead (every 0.5 s; it
-needs the GIL, so a solver that holds it in C code is stopped when it lets go).  A small
-guardian process in the child's process group waits for the child to exit, however it
-exits, then removes the child's temporary folder and kills the rest of the group
-(grandchildren such as Gekko's ``apm``) and itself.
-
-**Private temporary folder.**  Each child gets a fresh folder, made by the parent under
-the system temporary folder, as ``TMPDIR``/``TEMP``/``TMP`` and ``tempfile.tempdir``
-(Gekko's ``GEKKO(remote=False)`` writes its model there).  The parent removes it when the
-child has exited or been killed, so a killed solve leaves nothing behind in ``/tmp``.
+See docs/benchmark.md (``python -m mintex.compare``, Solver processes).
 """
 
 from __future__ import annotations
@@ -130,7 +114,10 @@ def _use_tmpdir(path: str) -> None:  # pragma: no cover - runs in the child
 
 
 def _tie_to_parent(parent_pid: int | None, use_prctl: bool, tmpdir: str | None):  # pragma: no cover
-    """Make this child (and its process group) die with its parent; see the module docstring.
+    """Make this child (and its process group) die with its parent: ``prctl(PR_SET_PDEATHSIG)`` when
+    ``use_prctl`` (then a check of ``os.getppid()`` in case the parent died before that call), else a
+    daemon thread polling ``os.getppid()``; a guardian process in the child's group removes ``tmpdir`` and
+    kills the group when the child exits (docs/benchmark.md, Solver processes).
     Returns the guardian's handle, to be held for the child's lifetime."""
     own_group = hasattr(os, "getpgrp") and os.getpgrp() == os.getpid()
     guardian = _start_guardian(tmpdir) if own_group else None

@@ -1,28 +1,14 @@
 """A certified lower bound J* >= LB of the optimal cost on a static field, from a fast-marching value.
 
-Why it holds (docs/classical.md, "The lower bound", has the full argument).  At constant speed v
-the cost of a path is J = int (lam + c(x))/v ds.  If phi is Lipschitz on the workspace box and, at
-every point x of the box, phi's local slope in every direction is at most rho(x) = (lam + c(x))/v,
-then along any path in the box d phi <= rho ds, so J >= phi(start) - phi(goal) for every path from
-start to goal, and so for the optimum.  phi is built from the fast-marching value T (cost-to-go to
-the goal, :mod:`mintex.eikonal`) on the n x n grid:
-
-1. T_I, the piecewise-linear interpolant of T on a triangulation of the grid (each square split by
-   the diagonal that suits it better, :func:`triangle_ratios`); on triangle K its gradient g_K is
-   constant.
-2. A rigorous lower bound rho_K of rho on K: c >= (least vertex value) - M_K d^2 / 8, with d the
-   square's diagonal and M_K a bound of the Hessian norm of c on the square (:func:`hessian_bound`,
-   from the Gaussian form of each peak), and never below the field's own floor.
-3. The ratio r_K = min(1, rho_K / |g_K|).  phi = F(T_I), with F' on each bin of values of T at most
-   every r_K whose triangle's values meet that bin (:func:`level_scaling`): then phi's slope on K
-   is at most r_K |g_K| <= rho_K <= rho.
-
-Any T gives a valid bound; a better T gives a tighter one.  Where the grid's T is too steep (its
-triangles have r_K < 1) :func:`lower_bound` can lower the slowness there by r_K and march again
-(``iterations``), then keeps the largest bound found.  Only static fields are covered; paths are
-those inside the workspace box (the evaluator's tolerance lets a replay leave it by ``miss_tol``).
+From the fast-marching cost-to-go T (:mod:`mintex.eikonal`), :func:`lower_bound` builds a Lipschitz
+phi = F(T_I) (T_I piecewise linear on a triangulation, :func:`triangle_ratios`; F by
+:func:`level_scaling`) whose slope on each triangle stays below a rigorous lower bound of
+rho = (lam + c)/v (:func:`hessian_bound`), so J* >= phi(start) - phi(goal) for paths in the box;
+``iterations`` improve T and march again, and the largest bound is kept.
 
     lb = lower_bound(problem, tt, iterations=1)   # lb.value <= J*; tt from eikonal.travel_time
+
+See docs/classical.md (The lower bound).
 """
 
 from __future__ import annotations

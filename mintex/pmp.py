@@ -1,35 +1,15 @@
 """The problem's physics written once: Pontryagin relations, path exposure and the box excess.
 
 Every function is elementwise and dispatches ``cos``/``sin``/``sqrt`` to the backend of its
-inputs the way :mod:`mintex.threat` does (numpy arrays, torch tensors, CasADi SX/MX and, for
-the heading functions, Gekko expressions), so all solvers evaluate literally the same expression.
-``c, c1, c2, ct`` are the threat, its gradient and its time derivative at the point
-(:func:`mintex.threat.derivatives`); u = (cos psi, sin psi) is the heading.
+inputs the way :mod:`mintex.threat` does (numpy, torch, CasADi SX/MX and, for the heading
+functions, Gekko), so all solvers evaluate literally the same expression.  ``c, c1, c2, ct`` are
+the threat, its gradient and its time derivative at the point (:func:`mintex.threat.derivatives`);
+u = (cos psi, sin psi) is the heading; t is in seconds.  Right-hand sides (:func:`velocity`,
+:func:`heading_system`, :func:`costate_system`, ...), relations (:func:`analytic_costate`,
+:func:`hamiltonian_rate`), path integrals (:func:`interval_rule`, :func:`segment_exposure`) and the
+box (:func:`box_excess`); the residuals and H live in :mod:`mintex.residuals`.
 
-Right-hand sides (t in seconds):
-
-- :func:`velocity`: x' = v u;
-- :func:`heading_rate`: the reduced heading ODE of static fields (from H = 0 and dH/dpsi = 0),
-  psi' = v (cos psi c2 - sin psi c1) / (lam + c); :func:`heading_system` is the whole reduced
-  system (x1', x2', psi', J'), :func:`heading_rhs` the same with c and grad c taken from the field;
-- :func:`costate_velocity`: x' = -v p / |p| (psi = atan2(-p2, -p1)); :func:`costate_rate`:
-  p' = -grad c; :func:`costate_system` / :func:`costate_rhs`: (x1', x2', p1', p2', J');
-  :func:`costate_hamiltonian`: H = lam + c - v |p| along such a system.
-
-Relations:
-
-- :func:`analytic_costate`: p = -(lam + c - H_d)/v u, the co-state for which H = H_d and
-  dH/dpsi = 0 (static fields: H_d = 0, and it is the co-state of any extremal);
-- :func:`hamiltonian_rate`: dH/dtau by the chain rule, for trajectories given on tau in [0, 1].
-
-Path integrals and the workspace box (numpy, where not said otherwise):
-
-- :func:`gauss_legendre`, :func:`interval_rule`: the composite Gauss-Legendre rule
-  (:data:`GAUSS_POINTS` points per interval) of every exposure integral;
-- :func:`segment_exposure`: J of straight flights at speed v, e.g. along a polyline;
-- :func:`box_excess` (any backend), :func:`box_excursion`: how far points lie outside the box.
-
-The residuals L1-L10 and H itself live in :mod:`mintex.residuals`, the threat in :mod:`mintex.threat`.
+See docs/evaluator.md (The physics, written once).
 """
 
 from __future__ import annotations
@@ -119,7 +99,8 @@ def costate_hamiltonian(lam, speed, c, p1, p2):
 
 # -- relations ---------------------------------------------------------------------------------------
 def analytic_costate(lam: float, speed: float, c, psi, hd=0.0):
-    """(p1, p2) = -(lam + c - hd)/speed (cos psi, sin psi), elementwise on any backend."""
+    """(p1, p2) = -(lam + c - hd)/speed (cos psi, sin psi), elementwise on any backend: the co-state for
+    which H = hd and dH/dpsi = 0 (static fields: hd = 0, and it is the co-state of any extremal)."""
     xp = _backend(c, psi)
     mag = -(lam + c - hd) / speed
     return mag * xp.cos(psi), mag * xp.sin(psi)

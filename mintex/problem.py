@@ -1,16 +1,10 @@
 """The common problem spec: a frozen, typed value every solver and the evaluator share.
 
-A problem is a workspace box, a constant speed v, the running-cost constant lam
-(lambda), a threat field made of Gaussian radial basis functions, and a start and
-goal.  It is built from and written to a JSON object in exactly one form (see README
-"File format"); every malformed value raises :class:`ProblemError` whose message names
-the offending key, e.g. ``field.rbf[2].Lambda``.  Files, text and field presets are
-read by :mod:`mintex.loader`.
-
-Limits, so that nothing the physics forms overflows: every number and every scale
-derived from them (the largest threat, its gradient and rate, the time and cost of
-crossing the workspace) is at most :data:`MAX_MAGNITUDE` in magnitude, and a field
-has at most :data:`MAX_PEAKS` peaks (solver memory and time grow with the peak count).
+A :class:`Problem` (workspace box, constant speed v, running-cost constant lam, a threat :class:`Field`
+of Gaussian radial basis functions, start and goal) is built from and written to a JSON object in
+exactly one form (README, "File format"; files, text and field presets: :mod:`mintex.loader`).  A
+malformed value, or one past :data:`MAX_MAGNITUDE` or :data:`MAX_PEAKS`, raises :class:`ProblemError`
+naming the key (``field.rbf[2].Lambda``); the checks: docs/benchmark.md (Invalid problem files).
 
     >>> from mintex.loader import load_problem
     >>> prob = load_problem("problem.json")

@@ -2,26 +2,12 @@
 
     python -m mintex.report runs/NAME [--out DIR] [--no-figures]
 
-Writes ``reports/NAME/`` (or DIR):
+Writes ``reports/NAME/`` (or DIR): ``results.csv``, the paper's tables (loss weights; L1-L9 and delta
+per solver beside the published values, and their ``_interior`` versions), ``table_solvers``, the
+figures (per-trial panels, paths, the multi-path figure, box plots), with ``checkpoints.jsonl`` the
+accuracy-against-time table and figure (:mod:`mintex.work_precision`), and ``index.md``.
 
-- ``results.csv``: the rows of ``results.jsonl`` (start/goal flattened);
-- ``table1_loss_weights``: the paper's loss weights (Table I);
-- ``table2_static`` or ``table3_time_varying``: mean and sigma of the unweighted L1-L9 and of
-  delta (the paper's definition, ``delta_paper``) per solver over its ``ok`` rows, beside the
-  paper's published values (Tables II/III); ``..._interior``: the same over the trials whose
-  best path stays :func:`wall_margin` inside the box (on the others the optimum rides a wall and
-  the unconstrained co-state equations L5, L6 cannot hold);
-- ``table_solvers``: success rate, median/p90 wall time, median CPU time, delta mean/median/max,
-  miss distance, build/training time and, for conditioned solvers (pinn-x0/-pair, nn-x0/-pair),
-  the break-even query count;
-- figures (PNG + PDF): per-trial panels (Figs. 1-2), all solvers' paths for one trial,
-  a multi-path figure (Fig. 3), box plots of delta and of wall time;
-- when the run has ``checkpoints.jsonl``: ``table_time_to_delta`` and ``fig_work_precision``
-  (accuracy against time, :mod:`mintex.work_precision`);
-- ``index.md``: every table and figure with one line on what it shows.
-
-Tables are CSV (plain units) and LaTeX (booktabs; losses x 1e-3 as in the paper).
-Statistics: mean and sigma (population, ddof = 0) over the rows with finite values.
+See docs/benchmark.md (``python -m mintex.report``).
 """
 
 from __future__ import annotations

@@ -1,21 +1,13 @@
 """The paper's residuals L1-L10, written once for numpy arrays and torch tensors.
 
-All quantities are sampled at N points of normalized time tau in [0, 1]
-(t = tau * tf); derivatives are with respect to tau, as in the paper:
+All quantities are sampled at N points of normalized time tau in [0, 1] (t = tau * tf), and
+derivatives are with respect to tau, as in the paper.  :func:`residual_terms` gives the named
+unweighted terms (their formulas are in its docstring), :func:`hamiltonian` H and
+:func:`desired_hamiltonian` H_d.  The evaluator feeds them spline-derived samples of any solver's
+output; the PINN feeds them autograd/jvp derivatives of its networks, so both are judged by the
+same formulas.
 
-  H      = lam + c + v (p1 cos psi + p2 sin psi)            (Hamiltonian)
-  L1     = mean |H_d - H|^2                                  H_d = 0 static; backward midpoint of dc/dt otherwise
-  L2     = mean |dc/dt - (1/tf) dH/dtau|^2
-  L3, L4 = mean |(1/tf) dx_k/dtau - v (cos psi, sin psi)_k|^2
-  L5, L6 = mean |(1/tf) dp_k/dtau + dc/dx_k|^2
-  L7     = mean |-p1 v sin psi + p2 v cos psi|^2             (dH/dpsi = 0)
-  L8     = ||x(0) - x0||^2,  L9 = ||x(tf) - xf||^2
-  L10    = tf * sum_{i>=2} (lam + c_i) dtau                  (right Riemann cost)
-
-The paper writes H without lam because its lam = 0; here lam is kept so the
-definitions stay right for lam > 0.  The evaluator feeds these functions
-spline-derived samples of any solver's output; the PINN feeds them autograd/jvp
-derivatives of its networks, so both are judged by the same formulas.
+See docs/evaluator.md (The residuals).
 """
 
 from __future__ import annotations
@@ -54,7 +46,19 @@ def desired_hamiltonian(tau, ct, tf):
 
 def residual_terms(*, lam, speed, time_varying, tau, tf, x1, x2, psi, p1, p2,
                    dx1, dx2, dp1, dp2, dH, c, c1, c2, ct, x0, xf, reduce=True):
-    """Unweighted L1-L10 as a dict of named terms.
+    """Unweighted L1-L10 as a dict of named terms:
+
+      H      = lam + c + v (p1 cos psi + p2 sin psi)               (Hamiltonian)
+      L1     = mean |H_d - H|^2        (H_d = 0 static; backward midpoint integral of dc/dt otherwise)
+      L2     = mean |dc/dt - (1/tf) dH/dtau|^2
+      L3, L4 = mean |(1/tf) dx_k/dtau - v (cos psi, sin psi)_k|^2
+      L5, L6 = mean |(1/tf) dp_k/dtau + dc/dx_k|^2
+      L7     = mean |-p1 v sin psi + p2 v cos psi|^2               (dH/dpsi = 0)
+      L8     = ||x(0) - x0||^2,  L9 = ||x(tf) - xf||^2
+      L10    = tf * sum_{i>=2} (lam + c_i) dtau                    (right Riemann cost)
+
+    The paper writes H without lam because its lam = 0; lam is kept so the definitions stay right
+    for lam > 0.
 
     Arrays are (..., N) over tau; ``dx1 = dx1/dtau`` etc., ``dH = dH/dtau``; ``c,
     c1, c2, ct`` are c, dc/dx1, dc/dx2, dc/dt at the samples; ``tf`` broadcasts

@@ -1,30 +1,13 @@
 """The run folder of one benchmark run: config, pairs, rows and trajectories.
 
-Layout of ``runs/NAME/`` (every file written atomically or appended line by line)::
+:class:`RunStore` reads and writes ``runs/NAME/`` (``config.json``, ``problem.json``, ``pairs.json``,
+``environment.json``, ``solvers.json``, the journal ``pending.jsonl``, ``results.jsonl``,
+``checkpoints.jsonl`` and ``trajectories/``), every file written atomically or appended in whole
+lines followed by ``fsync``; :meth:`RunStore.load` repairs what a crash can leave, so a resumed run
+neither duplicates nor loses rows.  This module only reads and writes; the rows are built by
+:mod:`mintex.rows`.
 
-    config.json          resolved run configuration (options, field, solvers and their presets)
-    problem.json         the problem (field, workspace, speed, lam) with the first pair's endpoints
-    pairs.json           the endpoint pairs, [[start, goal], ...], written before any solve
-    environment.json     package versions and the machine (CPU/GPU)
-    solvers.json         per solver: module, description, resolved config and versions
-    pending.jsonl        journal: one row per finished (trial, solver, repeat), appended + fsync'd,
-                         with the solve's checkpoint records in the same line
-    results.jsonl        one flat row per (trial, solver, repeat) with delta/delta_paper; a trial's
-                         rows are appended together, in one write, once all its solves finished
-    checkpoints.jsonl    intermediate answers of the solves that give them (mintex.rows.CHECKPOINT_KEYS),
-                         a trial's records appended in one write just before its rows
-    trajectories/trial_0003/<solver>.npz   t, x, psi (and p when the solver has co-states); repeat
-                         r >= 1 of a solver in <solver>.repeat<r>.npz (a variant name:preset as name@preset)
-
-Crash safety: rows are written with a single ``write`` of whole lines followed by
-``fsync``.  :meth:`RunStore.load` repairs what a crash can leave (a partial last line,
-a trial whose rows were cut short) so a resumed run neither duplicates nor loses rows:
-complete trials come from ``results.jsonl``; finished solves of incomplete trials come
-from ``pending.jsonl``; everything else is run again.  ``checkpoints.jsonl`` keeps only the
-records of complete trials (the others are written again with their trial's rows), so a resumed
-run never duplicates them.  When a run completes, ``results.jsonl`` is rewritten sorted by (trial,
-solver, repeat) and the journal is removed.  This module only reads and writes; the rows are
-built by :mod:`mintex.rows`.
+See docs/benchmark.md (The run folder, Crash safety).
 """
 
 from __future__ import annotations
@@ -95,7 +78,7 @@ def _read_lines(path: Path) -> tuple[list[dict], bool]:
 
 
 class RunStore:
-    """Reads and writes one run folder (see module docstring)."""
+    """Reads and writes one run folder (layout and crash safety: docs/benchmark.md, The run folder)."""
 
     def __init__(self, path):
         self.path = Path(path)

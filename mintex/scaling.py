@@ -1,30 +1,14 @@
 """Units and symmetries of a problem: the copy every solver works on, and the transformations
 that leave the answer unchanged.
 
-**Units.** A problem has a length scale L (the workspace's longer side), a time scale T = L / v
-and a running-cost scale R = lam + (lower bound of c), positive by validation.  The solvers'
-internal tolerances and constants (Ipopt and ODE tolerances, wall margins, miss thresholds) were
-tuned on the paper's problem: L = 30 m, T = 3 s, R = 1.  :func:`nondimensional` rescales a problem
-by powers of two s_L, s_T, s_R chosen so that L / s_L, T / s_T and R / s_R lie within a factor
-sqrt(2) of those.  Multiplying by a power of two is exact in floating point, hence:
+**Units.**  :func:`nondimensional` rescales a problem by powers of two (:func:`units`) so that its
+length, time and running-cost scales lie within a factor sqrt(2) of the paper's (L = 30 m, T = 3 s,
+R = 1), where the solvers' tolerances were tuned; powers of two are exact, so the paper's problems
+are solved as given and :meth:`Scale.to_physical` maps an answer back exactly.
+**Symmetries** (the metamorphic tests): :func:`rescaled`, :func:`rotated`, :func:`reflected`,
+:func:`reversed_endpoints` and :func:`shifted`, composed by :class:`Symmetry`.
 
-- the paper's problems (and every problem within sqrt(2) of its scales) get factors exactly 1,
-  and the solver sees the very same object;
-- a problem in units 2^k times the paper's is solved as a bit-identical copy of the paper's
-  problem, and the answer maps back exactly (:meth:`Scale.to_physical`);
-- a problem scaled by any other k is solved as a copy within sqrt(2) of the paper's scale.
-
-:class:`mintex.solvers.Solver` applies this to every build and every solve.  The conditioned
-networks work on the problem as given (a model is trained on, and its checkpoint must match, the
-problem in its own units), and so does ``shooting-gekko`` (``nondimensional = False``: which local
-extremal it finds changes with the units either way).  The evaluator always scores the physical
-answer on the physical problem.
-
-**Symmetries** (the metamorphic tests, ``tests/test_invariance.py`` and
-``benchmarks/invariance.py``): :func:`rescaled` (other units), :func:`rotated` (quarter turns),
-:func:`reflected`, :func:`reversed_endpoints` (static fields: the metric is symmetric) and
-:func:`shifted` (c + k with lam - k) give the same optimal cost J (rescaled: J times
-``time * rate``); :class:`Symmetry` composes them.
+See docs/benchmark.md (The solver contract: Units, Symmetries).
 """
 
 from __future__ import annotations

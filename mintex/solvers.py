@@ -1,40 +1,13 @@
 """The solver contract and registry.
 
-A solver is a class deriving :class:`Solver`, decorated with :func:`register`,
-living in its own module. It declares its metadata (``name``, ``handles``,
-``requires``, ``presets``) as class attributes and imports its heavy dependencies
-lazily (inside methods), so the registry can list it as *unavailable, with the
-reason* when a dependency is missing instead of breaking the listing.
+A solver is a class deriving :class:`Solver` (whose docstring has a skeleton), decorated with
+:func:`register`, in its own module; :func:`discover` imports the solver modules, :func:`get`,
+:func:`entries` and :func:`available` look solvers up (one whose dependency is missing is listed as
+unavailable, with the reason).  Builds and solves see the problem in units close to the paper's
+(:func:`mintex.scaling.nondimensional`) and the answer is mapped back to the caller's units;
+runners call :meth:`Solver.run`.
 
-    @dataclass
-    class MyConfig:
-        N: int = 100                     # every option, its default and why
-
-    @register
-    class MySolver(Solver):
-        name = "my-solver"
-        handles = ("static",)            # field kinds it can solve
-        requires = ("casadi",)           # importable modules it needs
-        description = "one line"
-        config_class = MyConfig          # options: mintex.options.build_config, checked before any solve
-        preset_overrides = {"default": {}, "fast": {"N": 30}}   # presets: overrides of the defaults
-        option_bounds = {"N": 2}         # smallest allowed values
-
-        def __init__(self, problem, preset=None, options=None):
-            super().__init__(problem, preset, options)   # sets self.cfg; one-time build per field here
-        def solve(self, problem) -> SolverOutput: ...   # one endpoint pair
-
-The construction is the one-time build (timed as ``build_time_s``); ``solve`` is the
-timed solve of one endpoint pair of the same field. Both see the problem in units close to the
-paper's (:func:`mintex.scaling.nondimensional`: power-of-two factors, exactly 1 on the paper's
-problems) and the answer is mapped back to the caller's units, however the solver is called;
-conditioned networks, and any solver with ``nondimensional = False`` (``shooting-gekko``), see the
-problem as given.
-Solvers never score themselves: :mod:`mintex.evaluate` does. Runners call :meth:`Solver.run` (``solve``
-with exceptions turned into ``failed`` outputs and the CPU time recorded). Solvers are
-discovered from the modules of the ``mintex.baselines`` package (the ``baselines/`` folder), from
-``mintex.pinn.solver`` and ``mintex.pinn.conditioned``, from the ``mintex.solvers`` entry point group and from the
-modules named in ``$MINTEX_SOLVERS`` (comma separated).
+See docs/benchmark.md (The solver contract).
 """
 
 from __future__ import annotations
@@ -58,7 +31,36 @@ BUILTIN_MODULES = ("mintex.pinn.solver", "mintex.pinn.conditioned")
 
 
 class Solver:
-    """Base class of every solver (see module docstring)."""
+    """Base class of every solver.
+
+    A solver lives in its own module, declares its metadata as class attributes and imports its heavy
+    dependencies lazily (inside methods), so that the registry can list it as *unavailable, with the
+    reason* when a dependency is missing instead of breaking the listing::
+
+        @dataclass
+        class MyConfig:
+            N: int = 100                     # every option, its default and why
+
+        @register
+        class MySolver(Solver):
+            name = "my-solver"
+            handles = ("static",)            # field kinds it can solve
+            requires = ("casadi",)           # importable modules it needs
+            description = "one line"
+            config_class = MyConfig          # options: mintex.options.build_config, checked before any solve
+            preset_overrides = {"default": {}, "fast": {"N": 30}}   # presets: overrides of the defaults
+            option_bounds = {"N": 2}         # smallest allowed values
+
+            def __init__(self, problem, preset=None, options=None):
+                super().__init__(problem, preset, options)   # sets self.cfg; one-time build per field here
+            def solve(self, problem) -> SolverOutput: ...   # one endpoint pair
+
+    The construction is the one-time build (timed as ``build_time_s``); ``solve`` is the timed solve of
+    one endpoint pair of the same field.  Both see the problem in units close to the paper's
+    (:func:`mintex.scaling.nondimensional`: power-of-two factors, exactly 1 on the paper's problems) and
+    the answer is mapped back to the caller's units, however the solver is called; conditioned networks,
+    and any solver with ``nondimensional = False`` (``shooting-gekko``), see the problem as given.
+    Solvers never score themselves (:mod:`mintex.evaluate` does); runners call :meth:`run`."""
 
     name: ClassVar[str] = ""
     handles: ClassVar[tuple[str, ...]] = ("static", "time_varying")

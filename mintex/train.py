@@ -2,21 +2,14 @@
 
     python -m mintex.train --solver pinn-x0 --field paper-static [--goal X Y] --out FILE
         [--preset fast|line|smoke] [--seed S] [--epochs N] [--option KEY=VALUE ...]
-    python -m mintex.train --solver pinn-pair --field paper-static --out FILE
     python -m mintex.train --solver nn-pair --field paper-static --out FILE [--preset fast|smoke]
-
-``--field`` is a field preset (paper-static, paper-time-varying, random:SEED,
-random-tv:SEED; workspace, speed and lam are the paper's), a problem JSON file
-(its field, workspace, speed and lam are used; its goal is the default goal) or a field
-JSON file (on the paper's workspace, as with ``mintex.compare --field``).
-``pinn-*`` are trained on the PMP conditions (``--epochs``: steps of the PMP stage), ``nn-*``
-on fast-marching paths only (``--epochs``: its supervised steps, option ``warm_epochs``).
-``-x0`` trains for one goal (``--goal``, default the problem's goal); the checkpoint then
-answers any start:
-
     python -m mintex.solve PROBLEM.json --solver pinn-x0 --checkpoint FILE
 
-Prints one JSON line (checkpoint, training time, final losses); exit 2 on invalid input.
+``--field`` is a field preset, a problem JSON file or a field JSON file; ``--epochs`` sets the
+PMP-stage steps (``pinn-*``) or the supervised steps (``nn-*``).  Prints one JSON line (checkpoint,
+training time, final losses); exit 2 on invalid input.
+
+See docs/conditioned.md (How to run).
 """
 
 from __future__ import annotations

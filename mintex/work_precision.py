@@ -1,21 +1,13 @@
 """Accuracy against time: work-precision curves and time-to-delta tables from checkpoints.
 
-Used by :mod:`mintex.report` when a run has ``checkpoints.jsonl``.  Inputs are the run's result
-rows (``results.jsonl``) and its checkpoint records (trial, solver, repeat, label, cpu_s, cost,
-flown_cost, terminal_miss, feasible; each scored by :func:`mintex.evaluate.score_checkpoints`).
+Used by :mod:`mintex.report` when a run has ``checkpoints.jsonl``.  A run (solver, trial, repeat) is
+traced by its checkpoint records in CPU order (a row without records is one point, the row itself);
+a point's delta is taken on its credited cost against the trial's best feasible row, as for the
+rows' own delta (:func:`mintex.rows.add_deltas`), and a run's answer at CPU time t is its last point
+by then (:func:`answer_at`).  :func:`curves` and :func:`figure` draw them, :func:`time_to_delta` and
+:func:`table` tabulate them.
 
-- A *run* is one (solver, trial, repeat) row.  Its *trace* is its checkpoint records in CPU
-  order; a row without records (a solver without intermediate answers, a failure, a timeout)
-  is a trace of one point, the row itself (feasible only when ``status == "ok"``).
-- delta of a point = credited cost max(cost, flown_cost) / the trial's best - 1, the best being
-  the least credited cost of the trial's feasible ``ok`` rows (all solvers and repeats), as for
-  the rows' own delta (:func:`mintex.rows.add_deltas`).  An intermediate answer may beat every
-  final one (delta < 0); it counts as reaching every threshold.
-- The answer of a run at CPU time t is its last point with ``cpu_s <= t`` (what the solver would
-  return if stopped then); before its first point it has none.
-- :func:`time_to_delta`: per solver and threshold, the median CPU seconds at which runs first
-  hold a feasible point with delta <= threshold (over the runs that do) and the fraction of all
-  runs that ever do (failures and runs that never get there are counted, never dropped).
+See docs/benchmark.md (Accuracy against time).
 """
 
 from __future__ import annotations

@@ -1,19 +1,12 @@
 """Co-state shooting on the full PMP system, on static and time-varying fields alike.
 
-The unknowns are z = (p1(0), p2(0), tf); from x(0) = start and p(0) the system
+The unknowns are z = (p1(0), p2(0), tf); x' = v (cos psi, sin psi), p' = -grad c(x, t), J' = lam + c,
+psi = atan2(-p2, -p1) is integrated from x(0) = start, and the residual is (x(tf) - goal, H(tf) scaled
+to metres) with H = lam + c - v |p|.  :class:`CostateSystem` gives residuals, Jacobians and the
+returned path (``pinn-shooting`` polishes its guess on them); :class:`CostateShooting` is
+``shooting-scipy``'s method on time-varying fields.
 
-    x' = v (cos psi, sin psi),  p' = -grad c(x, t),  J' = lam + c,  psi = atan2(-p2, -p1)
-
-is integrated to tf, and the residual is (x(tf) - goal, H(tf) scaled to metres) with
-H = lam + c - v |p|.  It holds on static and time-varying fields alike (on static ones
-H is constant along an extremal, so H(tf) = 0 is H = 0 throughout).
-
-- :class:`CostateSystem`: :meth:`~CostateSystem.endpoint` (residuals and Jacobians of rows of z)
-  and :meth:`~CostateSystem.trajectory` (the returned path with co-states), on the ODE of
-  :class:`mintex.baselines._shooting.ode.CostateODE`; ``pinn-shooting`` polishes its guess on them
-  (:func:`mintex.baselines._shooting.newton.polish`);
-- :class:`CostateShooting`: ``shooting-scipy``'s method on time-varying fields (candidates from a
-  sweep of p(0) directions and norms, then the interior search).
+See docs/shooting.md (time-varying fields, ``pinn-shooting``).
 """
 
 from __future__ import annotations

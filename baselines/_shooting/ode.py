@@ -1,19 +1,15 @@
 """The two ODEs of the shooting solvers, compiled once per field.
 
-Static field, the paper's reduced heading ODE (from H = 0 and dH/dpsi = 0):
+The paper's reduced heading ODE of static fields and the full PMP system of any field:
 
     x1' = v cos psi,  x2' = v sin psi,  psi' = v (cos psi dc/dx2 - sin psi dc/dx1) / (lam + c),  J' = lam + c
+    x' = v (cos psi, sin psi),  p' = -grad c(x, t),  J' = lam + c,  psi = atan2(-p2, -p1)
 
-Any field, the full PMP system (psi = atan2(-p2, -p1)):
+Both are :mod:`mintex.pmp`'s right-hand sides (``heading_rhs``, ``costate_rhs``) on CasADi symbols,
+compiled into one :class:`BatchFunction` that evaluates a whole stack of trajectories per call;
+:class:`HeadingODE` and :class:`CostateODE` bind them to one endpoint pair (``at(problem)`` rebinds).
 
-    x' = v (cos psi, sin psi),  p' = -grad c(x, t),  J' = lam + c
-
-Both right-hand sides are :mod:`mintex.pmp`'s (``heading_rhs``, ``costate_rhs``) evaluated on
-CasADi symbols and compiled into one function (:class:`BatchFunction`), so neither the physics
-nor the threat formula is re-typed, and one call evaluates a whole stack of trajectories.  :class:`HeadingODE` and
-:class:`CostateODE` are immutable and bound to one endpoint pair (their ``problem``, whose
-start is where they integrate from); ``at(problem)`` gives the same compiled ODE for another
-pair of the field.  See docs/shooting.md.
+See docs/shooting.md (``shooting-scipy``, Implementation notes).
 """
 
 from __future__ import annotations
@@ -122,8 +118,9 @@ int mintex_batch(const casadi_real* z, casadi_real* out, long m) {{
 
 @dataclass(frozen=True, eq=False)
 class _BoundODE:
-    """A compiled right-hand side of one field bound to the endpoint pair ``problem``
-    (``Kind(problem)`` compiles it with the subclass's ``compile``; ``at`` rebinds it)."""
+    """A compiled right-hand side of one field bound to the endpoint pair ``problem``, whose start is
+    where it integrates from; immutable (``Kind(problem)`` compiles it with the subclass's ``compile``;
+    ``at`` rebinds it)."""
 
     problem: Problem
     f: BatchFunction | None = None  # the compiled right-hand side (built when not given)

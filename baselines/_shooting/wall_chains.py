@@ -1,21 +1,14 @@
 """Chains of wall arcs: start -> entry arc -> (boundary arc -> wall-to-wall arc ->)* boundary arc -> exit
 arc -> goal.
 
-Every boundary arc runs forwards along its wall (sign (s_leave - s_arrive) >= 0, equal for a touch
-point) and costs int (lam + c)/v ds along it.  A *riding state* is a wall and a direction, coded
-like the wall fans (:class:`mintex.baselines._shooting.wall_geometry.Fan`): an arc in wall form starts
-from a wall fan (an entry arc flown backwards arrives in the opposite state; an exit or a
-wall-to-wall arc departs from the fan's state).
+Every boundary arc runs forwards along its wall and costs int (lam + c)/v ds along it.
+:func:`wall_forms` gives the wall-form arcs (:class:`Form`) a sweep arc stands for; :func:`through` the
+cheapest approximate chain through each arc or seed (a dynamic programme over the riding states), which
+ranks the sweep's unresolved events (:func:`rank_pending`) and chooses the seeds to refine
+(:func:`select`); :func:`chains` and :func:`paths` every chain of the converged arcs (:class:`WallArc`)
+with exact wall costs, as :class:`WallPath` s.
 
-- :func:`wall_forms`: the wall-form arcs a sweep arc stands for;
-- :func:`through`: the cheapest approximate chain through each arc or seed (a dynamic programme
-  over the riding states, on the :class:`~mintex.baselines._shooting.wall_geometry.WallTable`), which
-  ranks the sweep's unresolved events (:func:`rank_pending`) and chooses the seeds to refine
-  (:func:`select`);
-- :func:`chains` and :func:`paths`: every chain of the converged arcs (:class:`WallArc`) with exact
-  wall costs, as :class:`WallPath` s.
-
-See docs/shooting.md (wall-riding extremals).
+See docs/shooting.md (Wall arcs, step 7).
 """
 
 from __future__ import annotations
@@ -116,7 +109,9 @@ class WallPath:
 
 class Form(NamedTuple):
     """An arc in wall form: from ``fan`` (a wall fan) at s to ``target`` (s2, sign2: the arrival
-    of a wall-to-wall arc)."""
+    of a wall-to-wall arc).  A *riding state* is a wall and a direction, coded like the wall fans
+    (:class:`mintex.baselines._shooting.wall_geometry.Fan`): an entry arc flown backwards arrives in
+    the opposite state of its fan; an exit or a wall-to-wall arc departs from its fan's state."""
 
     fan: int
     target: int

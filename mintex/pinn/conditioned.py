@@ -1,22 +1,13 @@
 """Conditioned solvers: train once per field (and goal), then answer many queries.
 
-Four solvers share one network (:mod:`mintex.pinn.conditioned_model`) and differ in what it
-is trained on (:mod:`mintex.pinn.conditioned_train`):
+Four solvers share one network (:mod:`mintex.pinn.conditioned_model`) and differ in what it is
+trained on (:mod:`mintex.pinn.conditioned_train`): ``nn-x0``, ``nn-pair`` on fast-marching paths
+(supervised), ``pinn-x0``, ``pinn-pair`` on the PMP losses (preset ``fast``: after the same
+supervised fit).  ``-x0`` is conditioned on the start, for one goal; ``-pair`` on start and goal.
+Configs: :class:`ConditionedConfig` (``nn-*``) and :class:`PMPConfig` (``pinn-*``); their presets:
+``NN_PRESETS``, ``PINN_PRESETS``.
 
-- ``nn-x0``, ``nn-pair``: trained on fast-marching paths (supervised), not on the PMP
-  conditions.  Their co-states are the analytic H = 0 ones, p = -(lam + c)/v (cos psi, sin psi).
-- ``pinn-x0``, ``pinn-pair``: physics-informed.  Preset ``fast``: the same supervised fit as a
-  warm start, then every parameter (path, co-state and final-time networks) trained on the PMP
-  losses L1, L3-L7 (normalized) + the trajectory cost + a workspace penalty, over conditions
-  and tau sampled afresh each step.  Preset ``line``: the PMP stage alone, from straight lines.
-
-``-x0`` is conditioned on the start, for one field and one goal (the seed paper's second
-network); ``-pair`` on the start and the goal (the paper's "planning multiple paths"): any
-endpoint pair of the field.
-
-Configs: :class:`ConditionedConfig` (network, supervised fit, answers; the ``nn-*`` options)
-and :class:`PMPConfig` (adds the co-state network and the PMP stage; the ``pinn-*`` options).
-The presets (``preset_overrides``) are those of the kind: ``NN_PRESETS``, ``PINN_PRESETS``.
+See docs/conditioned.md.
 """
 
 from __future__ import annotations

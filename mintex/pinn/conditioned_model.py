@@ -1,5 +1,4 @@
-"""The conditioned network of ``nn-*`` and ``pinn-*``: model, evaluation, PMP loss terms,
-answering queries, checkpoints.
+"""The conditioned network of ``nn-*`` and ``pinn-*``: model, evaluation, PMP loss terms, answers, checkpoints.
 
 Model (z = normalized conditioning vector: x0, or x0 and xf; tau in [0, 1]):
 
@@ -8,22 +7,9 @@ Model (z = normalized conditioning vector: x0, or x0 and xf; tau in [0, 1]):
   p(tau)  = -(lam + c(x, t)) / v (cos psi, sin psi) + N_p(z, tau)   (analytic co-state + correction)
   tf(z)   = |xf - x0| / v * exp(h(z))
 
-The last layers of N_x, N_p and h start at zero, so the untrained model *is* the cheap
-analytic guess (straight line at speed v, H = 0 co-states).  A config without a co-state
-network (``costate_shape`` None: the supervised ``nn-*`` solvers) has no N_p at all and
-answers with the analytic co-states.  Derivatives in tau come from forward mode
-(``torch.func.jvp``; a nested jvp gives d2x/dtau2 for dpsi/dtau and dH/dtau).
-
-:func:`loss_terms` is the PMP loss of the ``pinn-*`` solvers: the residuals L1-L7 of
-:func:`mintex.residuals.residual_terms` (normalized: L3+L4 by v^2, the others by
-(lam + base)^2) plus the trajectory cost (static fields: the parametrization-free
-J = int (lam + c)|dx/dtau|/v dtau; time-varying: tf * mean(lam + c(x, tau tf))), divided by
-the straight-line cost scale, plus a penalty on leaving the workspace.
-
-:func:`answer` answers a batch of queries in one forward pass; each path is re-timed by its
-arc length (t = s / v, option ``retime``) so that x, psi and t are exactly consistent with
-the kinematics.  Checkpoints (``torch.save``; loaded with ``weights_only=True``) hold the
-weights, the resolved config, the problem (field, workspace, speed, lam) and the goal.
+:func:`build_model`, :func:`evaluate_model`, :func:`loss_terms` (the PMP loss of ``pinn-*``),
+:func:`answer` (a batch of queries in one forward pass), :func:`save_checkpoint`, :func:`load_checkpoint`.
+See docs/conditioned.md (Method).
 """
 
 from __future__ import annotations

@@ -1,28 +1,12 @@
 """``neural-direct``: a direct method whose path is a neural network, co-states fitted afterwards.
 
-Not a PINN: the path is found by minimizing the exposure J itself, and the PMP
-conditions only fit the heading / co-state network to the *frozen* path.
+Not a PINN: the path is found by minimizing the exposure J itself (path stage: L-BFGS from several
+initial detours, the cheapest inside the workspace box kept), and the PMP conditions only fit the
+heading / co-state network and tf to the *frozen* path (PMP stage: L1-L7).  Same model and
+derivatives as ``pinn --preset fast`` (:class:`mintex.pinn.common.ExactBCModel`).  Options:
+:class:`DirectConfig`.
 
-- exact boundary conditions x = x0 + tau (xf - x0) + tau (1 - tau) S N_x(tau)
-  (:class:`mintex.pinn.common.ExactBCModel`), forward-mode tau-derivatives, float64,
-  small tanh networks, and two stages:
-  1. *path stage*, per initial detour: L-BFGS on the path's exposure
-     J = int (lam + c(x, t)) |x'| / v dtau (t from the arc length), plus a penalty
-     making |x'| uniform in tau (it does not change J, it only fixes tau = t / tf).
-     Of several initial detours the least-cost path *inside the workspace box* is kept
-     (the least-excursion one when none is).  A penalty ``w_workspace`` on the squared
-     distance of the collocation points outside the box (shrunk by ``workspace_margin``)
-     keeps the path inside: the workspace is a constraint of the problem.
-  2. *PMP stage*: tf from the arc length, the heading / co-state network pre-fitted
-     to the path (psi from x', p = -(lam + c - H_d) / v (cos psi, sin psi)), then
-     L-BFGS on the PMP residuals L1-L7 with the path frozen (L8, L9 vanish by
-     construction); optionally (``pmp_iters``) L-BFGS on all parameters with a small
-     L10 weight (off by default: it moved paths off the least-cost extremal).
-
-Checkpoints (``checkpoints``): the kept path after the path stage and every ``checkpoint_every``
-L-BFGS evaluations of its refinement (heading from the path's tangent, tf from its length), then
-the networks' answer after the pre-fit and every ``checkpoint_every`` evaluations of the PMP
-stages.  Options: :class:`DirectConfig` (docs/pinn.md).
+See docs/pinn.md (``neural-direct``).
 """
 
 from __future__ import annotations

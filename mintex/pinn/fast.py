@@ -1,28 +1,12 @@
 """``pinn --preset fast``: a PINN trained on the paper's loss family, fast on a CPU.
 
-The network's path, heading, co-states and tf (:class:`mintex.pinn.common.ExactBCModel`:
-exact boundary conditions, so L8 = L9 = 0) are trained *together*, every parameter by
-one loss, the paper's terms (normalized to be unit-free):
+The network's path, heading, co-states and tf (:class:`mintex.pinn.common.ExactBCModel`: exact
+boundary conditions, so L8 = L9 = 0) are trained together, every parameter by one unit-free loss of
+the paper's terms (:func:`weighted_loss`), from several neutral starts trained together, with L10
+continued towards zero; the cheapest candidate inside the box is then refined alone.  Nothing here
+solves the problem by another method.  Options: :class:`FastPinnConfig`.
 
-    loss = w_kin (L3 + L4)/v^2 + w_ham (L1 + L7)/P^2 + w_costate (L5 + L6)/(P/S)^2
-           + w_l2 L2/(P v/S)^2 + w_l10(stage) L10/J_line + w_workspace box penalty
-
-with P = lam + base (the flat-field threat), S = |xf - x0| and J_line the flat-field
-straight-line cost.  L10 starts heavy and is continued towards zero (``w_l10``, one
-L-BFGS stage per value): early on it pulls the path towards low exposure, at the end
-the PMP residuals alone define the solution (a heavy L10 would shorten tf below the
-kinematic value).
-
-Neutral starts, several trained together: the straight line, parabolic bulges and
-S-curves (``detours``, ``s_detours``; fractions of S), each with its heading and
-analytic co-state (H = 0, dH/dpsi = 0 *along the initial guess*) and its arc-length tf.
-After the candidate stages the cheapest one inside the box (exposure of its path) is
-refined alone on ``n_points`` collocation points.  Checkpoints (``checkpoints``): the
-cheapest candidate after the fit and after each candidate stage, the refined network after
-every ``checkpoint_every`` L-BFGS evaluations and at the end of each refinement stage but the
-last (that one is the answer).  Nothing here solves the problem by
-another method: no J-only path stage, no frozen path, no fast-marching or collocation
-seed.  Options: :class:`FastPinnConfig` (docs/pinn.md).
+See docs/pinn.md (``pinn --preset fast``).
 """
 
 from __future__ import annotations
@@ -121,8 +105,13 @@ def _scales(problem: Problem):
 
 
 def weighted_loss(problem, cfg, terms, w_l10, x1, x2, w_pmp=1.0):
-    """The normalized loss per candidate (...,) from the unweighted terms (module docstring);
-    ``w_pmp`` scales the co-state terms (L1, L7, L5, L6) of a continuation stage."""
+    """The normalized loss per candidate (...,) from the unweighted terms,
+
+        loss = w_kin (L3 + L4)/v^2 + w_ham (L1 + L7)/P^2 + w_costate (L5 + L6)/(P/S)^2
+               + w_l2 L2/(P v/S)^2 + w_l10(stage) L10/J_line + w_workspace box penalty
+
+    with P = lam + base (the flat-field threat), S = |xf - x0| and J_line the flat-field straight-line
+    cost; ``w_pmp`` scales the co-state terms (L1, L7, L5, L6) of a continuation stage."""
     sc = _scales(problem)
     loss = (cfg.w_kin * (terms["L3"] + terms["L4"]) / sc["v2"]
             + w_pmp * cfg.w_ham * (terms["L1"] + terms["L7"]) / sc["P2"]

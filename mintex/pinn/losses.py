@@ -1,21 +1,13 @@
 """The PINN losses: the paper's L1-L10 on network outputs, their weights, and annealing.
 
-The residual formulas live once in :func:`mintex.residuals.residual_terms` (the
-evaluator uses the same function); this module only supplies it with torch
-tensors: the threat c, its gradient and time derivative from :mod:`mintex.threat`
-at the predicted states, and dH/dtau either from autograd (the paper's way) or by
-the chain rule from forward-mode derivatives (the ``fast`` preset,
-:func:`mintex.pmp.hamiltonian_rate`).
+The residual formulas live once in :func:`mintex.residuals.residual_terms` (the evaluator uses the
+same function); :func:`pmp_terms` supplies it with torch tensors, dH/dtau from autograd (the paper's
+way) or by the chain rule from forward-mode derivatives.  Also :func:`paper_weights` (Table I),
+:func:`weighted_sum` (weighting happens only here), :func:`workspace_penalty` (a constraint of the
+problem, not a PMP condition; the paper has no such term) and :class:`Annealer` (the paper's
+learning-rate annealing).
 
-- :func:`paper_weights`: Table I of the paper (``mintex/data/paper_results.json``),
-  w_L2 = 0 for time-varying fields; the paper gives no weight for L10 (unit default).
-- :func:`pmp_terms`: named L1-L10 from (tau, tf, x, psi, p) and their tau-derivatives.
-- :func:`weighted_sum`: the weighted total (weighting happens only here).
-- :func:`workspace_penalty`: the mean squared distance of collocation points outside
-  the workspace box (:func:`mintex.pmp.box_excess`; a constraint of the problem, not a
-  PMP condition; the paper has no such term).
-- :class:`Annealer`: the learning-rate annealing of the paper (Wang et al. 2021, as used
-  by Bischof and Kraus 2021), lambda_k <- alpha lambda_k + (1 - alpha) max|grad L_ref| / mean|grad L_k|.
+See docs/pinn.md (``pinn --preset paper``, ``pinn --preset fast``).
 """
 
 from __future__ import annotations
@@ -76,7 +68,8 @@ def workspace_penalty(problem: Problem, x1, x2, margin: float = 0.0):
 
 
 class Annealer:
-    """Learning-rate annealing of the loss weights, as the paper writes it:
+    """Learning-rate annealing of the loss weights, as the paper writes it (Wang et al. 2021, as used
+    by Bischof and Kraus 2021):
 
         lambda_hat_k = max |grad_theta (w_ref L_ref)| / mean |grad_theta L_k|
         lambda_k    <- alpha lambda_k + (1 - alpha) lambda_hat_k          (alpha = 0.9)
