@@ -36,6 +36,7 @@ from mintex.tables import (  # noqa: F401 - the tables' names stay importable fr
     repeat_columns,
     residual_table,
     rows_frame,
+    seed_table,
     solver_table,
     std,
     wall_margin,
@@ -227,6 +228,15 @@ def make_report(run, out=None, figures: bool = True) -> Path:
         "counted at the timeout); with --repeats, trials counts pairs x repeats, repeats the solves per pair "
         "(1 for a deterministic solver) and delta_spread_median the median over pairs of the max - min "
         "delta across its seeds.", comp))
+    seeds = seed_table(rows, solvers)
+    if len(seeds):
+        tables.append((write_table(out, "table_seeds", seeds, to_latex(
+            seeds, "How each repeated solver's answers vary with its seed (failures counted).", "tab:seeds")),
+            "Per solver run with --repeats: pairs; repeats; pairs solved (ok and feasible) by all, some and "
+            "none of its seeds; mean and standard deviation over the repeats of the success rate (each "
+            "repeat over all pairs, failures and timeouts counted); smallest and largest per-repeat median "
+            "delta of the successes; median over pairs of the max - min delta among the successful seeds; "
+            "median over pairs of the CPU seconds' coefficient of variation across seeds.", seeds))
     if store.checkpoints_path.exists():  # accuracy against time (mintex.work_precision)
         ttd = work_precision.table(rows, store.checkpoints(), solvers)
         tables.append((write_table(out, "table_time_to_delta", ttd, to_latex(

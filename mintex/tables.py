@@ -157,6 +157,43 @@ def repeat_columns(rows: list[dict]) -> dict:
     return {"repeats": repeats, "delta_spread_median": median(spreads)}
 
 
+def seed_table(rows: list[dict], solvers: list[str]) -> pd.DataFrame:
+    """Per solver run with repeats (``--repeats``), how its answers vary with the seed, failures counted:
+    pairs; repeats; pairs solved (ok and feasible) by every, by some and by no seed; the success rate's
+    mean and population standard deviation over the repeats (each repeat's rate over all pairs); the
+    smallest and largest per-repeat median delta of the successes; the median over pairs (with two or
+    more successes) of max - min delta; the median over pairs of the CPU seconds' coefficient of
+    variation (std / mean over its repeats).  Empty when no solver has two repeats."""
+    out = []
+    for s in solvers:
+        mine = [r for r in rows if r["solver"] == s]
+        reps = sorted({int(r.get("repeat", 0)) for r in mine})
+        if len(reps) < 2:
+            continue
+        pairs = sorted({r["trial"] for r in mine})
+        good = {(r["trial"], int(r.get("repeat", 0))) for r in mine if r["status"] == "ok" and r["feasible"]}
+        solved = [sum((t, k) in good for k in reps) for t in pairs]
+        rates = np.array([sum((t, k) in good for t in pairs) / len(pairs) for k in reps])
+        med = [median(r["delta"] for r in mine if int(r.get("repeat", 0)) == k and (r["trial"], k) in good)
+               for k in reps]
+        spread, cv = [], []
+        for t in pairs:
+            d = finite(r["delta"] for r in mine if r["trial"] == t and (t, int(r.get("repeat", 0))) in good)
+            if d.size >= 2:
+                spread.append(float(d.max() - d.min()))
+            c = finite(r.get("cpu_s") for r in mine if r["trial"] == t)
+            if c.size >= 2 and c.mean() > 0:
+                cv.append(float(c.std() / c.mean()))
+        out.append({"solver": s, "pairs": len(pairs), "repeats": len(reps),
+                    "all_solved": sum(n == len(reps) for n in solved),
+                    "some_solved": sum(0 < n < len(reps) for n in solved),
+                    "none_solved": sum(n == 0 for n in solved),
+                    "success_mean": float(rates.mean()), "success_std": float(rates.std()),
+                    "delta_median_lo": _stat(med, np.min), "delta_median_hi": _stat(med, np.max),
+                    "delta_spread_median": median(spread), "cpu_cv_median": median(cv)})
+    return pd.DataFrame(out)
+
+
 def break_even_baseline(stats: list[dict]) -> str | None:
     """The per-pair solver a conditioned solver (class attribute ``conditioned``: ``pinn-x0``,
     ``pinn-pair``, ``nn-x0``, ``nn-pair``) is compared with: ``pinn`` (retrained per pair) when it solved some

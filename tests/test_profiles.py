@@ -73,3 +73,21 @@ def test_interval_columns_success_counts_failures():
 def test_profile_kind_is_checked():
     with pytest.raises(ValueError, match="kind"):
         profiles.performance_profile(ROWS, ["a"], "speed")
+
+
+def test_seed_table_counts_failures_per_pair_and_repeat():
+    from mintex.tables import seed_table
+
+    rows = [row(0, "a", 1.0, 0.0, repeat=0), row(0, "a", 3.0, 0.2, repeat=1),  # pair 0: both seeds solve
+            row(1, "a", 2.0, 0.1, repeat=0), row(1, "a", 2.0, math.nan, status="timeout", repeat=1),  # one
+            row(2, "a", 1.0, 0.5, feasible=False, repeat=0), row(2, "a", 1.0, 0.0, status="failed", repeat=1),
+            row(0, "b", 1.0, 0.0)]  # one repeat: not in the table
+    t = seed_table(rows, ["a", "b"])
+    assert list(t["solver"]) == ["a"]
+    r = t.iloc[0]
+    assert (r["pairs"], r["repeats"], r["all_solved"], r["some_solved"], r["none_solved"]) == (3, 2, 1, 1, 1)
+    assert r["success_mean"] == pytest.approx(0.5) and r["success_std"] == pytest.approx(1 / 6)  # 2/3, 1/3
+    assert (r["delta_median_lo"], r["delta_median_hi"]) == pytest.approx((0.05, 0.2))  # medians of 0, 0.1 / 0.2
+    assert r["delta_spread_median"] == pytest.approx(0.2)  # pair 0 only has two successes
+    assert r["cpu_cv_median"] == pytest.approx(np.median([0.5, 0.0, 0.0]))  # (1, 3): std 1 / mean 2
+    assert seed_table([row(0, "a", 1.0, 0.0)], ["a"]).empty
