@@ -217,3 +217,21 @@ def test_report_adds_the_time_to_delta_table_when_the_run_has_checkpoints(tmp_pa
     assert list(got["solver"]) == ["fake-line", "fake-arc"] and list(got["runs"]) == [2, 2]
     assert np.allclose(got["reached_0.1"], [w["reached_0.1"] for w in want])
     assert "table_time_to_delta.csv" in (out / "index.md").read_text()
+
+
+def test_gekko_records_each_cheaper_guess_and_keeps_the_answer(monkeypatch):
+    pytest.importorskip("gekko")
+    solvers.discover()
+    g = solvers.get("shooting-gekko")(PEAK, None, {"guesses": 3, "fallback": 0, "seeds": "uniform"})
+    first, better, dearer = line(PEAK, 0.3), line(PEAK, 0.1), line(PEAK, 0.5)
+    profile = np.zeros((g.cfg.nodes, 4))
+    results = iter([("ok", "converged", first, 5.0, profile), ("ok", "converged", better, 3.0, profile),
+                    ("ok", "converged", dearer, 4.0, profile)])
+    monkeypatch.setattr(g, "_solve_one", lambda *args, **kwargs: next(results))
+    out = g.run(PEAK)
+    assert out.status == "ok" and out.trajectory is better
+    assert [c.label for c in out.checkpoints] == ["guess 0"] and out.checkpoints[0].trajectory is first
+    off = solvers.get("shooting-gekko")(PEAK, None, {"guesses": 1, "fallback": 0, "seeds": "uniform",
+                                                      "checkpoints": False})
+    monkeypatch.setattr(off, "_solve_one", lambda *args, **kwargs: ("ok", "converged", first, 5.0, profile))
+    assert off.run(PEAK).checkpoints == []
