@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 from mintex.baselines._shooting.costate import CostateSystem
@@ -23,7 +23,7 @@ from mintex.baselines._shooting.newton import polish
 
 from mintex import threat
 from mintex.evaluate import wall_clearance
-from mintex.options import OptionError, as_json, build_config, check_choice
+from mintex.options import OptionError, build_config, check_choice
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
 from mintex.trajectory import SolverOutput, Trajectory
@@ -101,7 +101,7 @@ class PinnShooting(Solver):
         self.system = CostateSystem(problem)  # compiles the field's right-hand side once
 
     def config(self) -> dict:
-        return {**super().config(), **{PREFIX + k: v for k, v in as_json(self.pinn_cfg).items()}}
+        return {**super().config(), **{PREFIX + k: v for k, v in asdict(self.pinn_cfg).items()}}
 
     def reseed(self, seed: int) -> None:
         super().reseed(seed)

@@ -102,8 +102,7 @@ class ShootingScipy(Solver):
         if best is None:
             return SolverOutput("failed", why, None, iters, info, checkpoints=rec.checkpoints)
         cost, traj, res = best
-        if rec.checkpoints and rec.checkpoints[-1].trajectory is traj:
-            rec.checkpoints.pop()  # the answer itself
+        rec.drop_answer(traj)  # the answer itself is SolverOutput.trajectory
         info.update(cost=cost, residual=res)
         found = f"{info.get('n_in_workspace', 0)} extremal(s) in the workspace"
         if walls:

@@ -98,11 +98,6 @@ def build_config(config_class, presets: dict[str, dict], preset: str, options: d
     return cfg
 
 
-def as_json(cfg) -> dict:
-    """A dataclass config as a JSON-ready dict (tuples as lists)."""
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(cfg).items()}
-
-
 def check_at_least(cfg, bounds: dict) -> None:
     """OptionError unless every field of ``cfg`` named in ``bounds`` (name -> smallest allowed
     value; names the config lacks are ignored) is at least its bound."""

@@ -18,11 +18,11 @@ import os
 import pkgutil
 import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from functools import wraps
 from typing import ClassVar
 
-from mintex.options import as_json, build_config
+from mintex.options import build_config
 from mintex.problem import Problem
 from mintex.scaling import nondimensional
 from mintex.trajectory import SolverOutput
@@ -175,7 +175,7 @@ class Solver:
         or the options as given when the solver has no ``config_class``."""
         if self.cfg is None:
             return {"preset": self.preset, **self.options}
-        return {"preset": self.preset, **as_json(self.cfg)}
+        return {"preset": self.preset, **asdict(self.cfg)}  # stored through mintex.rows.clean
 
     def versions(self) -> dict:
         out = {}
