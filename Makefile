@@ -4,7 +4,7 @@ STAMP   := .venv/.installed
 TRIALS  ?= 50
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test lint benchmark benchmark-static benchmark-tv benchmark-x0 benchmark-paper benchmark-repeats \
+.PHONY: install test lint benchmark benchmark-static benchmark-tv benchmark-box benchmark-box-static benchmark-box-tv benchmark-x0 benchmark-paper benchmark-paper-readings benchmark-repeats \
         smoke bench-classical bench-conditioned bench-invariance benchmark-pinn benchmark-pinn-static benchmark-pinn-tv clean
 
 install: $(STAMP)
@@ -22,10 +22,12 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(PY) -m ruff check mintex baselines tests benchmarks
 
-# The main job: static + time-varying paper-field benchmarks (fast preset) and their reports.
-# Resumable. Left out: pinn-x0 and nn-x0 (they train once per goal: see benchmark-x0), and the
-# per-pair networks beside pinn, neural-direct and pinn-shooting (~40 s each per pair would take
-# the run past an hour: see benchmark-pinn, which measures them on the same pairs).
+# The main job: static + time-varying paper-field benchmarks (fast preset) and their reports, on the
+# paper's formulation (no state constraint: the workspace only frames the pairs). Resumable. The same
+# solvers on the box-constrained problem: make benchmark-box. Every available solver (ponn included)
+# except pinn-x0 and nn-x0 (they train once per goal: see benchmark-x0) and the per-pair networks
+# neural-direct and pinn-shooting (~40 s each per pair would take the run past an hour: see
+# benchmark-pinn, which measures them on the same pairs).
 BENCH_EXCLUDE := pinn-x0,nn-x0,neural-direct,pinn-shooting
 # Two local workers (rows marked parallel); WORKERS=1 for serial timings.
 WORKERS ?= 2
@@ -34,11 +36,27 @@ COMPARE := $(PY) -m mintex.compare --trials $(TRIALS) --workers $(WORKERS) --tim
 benchmark: benchmark-static benchmark-tv
 
 benchmark-static: $(STAMP)
-	$(COMPARE) --field paper-static --preset fast --exclude $(BENCH_EXCLUDE) --out runs/paper-static
-	$(PY) -m mintex.report runs/paper-static
+	$(COMPARE) --field paper-static --preset fast --exclude $(BENCH_EXCLUDE) --box-constraint false \
+		--out runs/paper-static-nobox
+	$(PY) -m mintex.report runs/paper-static-nobox
 
 benchmark-tv: $(STAMP)
-	$(COMPARE) --field paper-time-varying --preset fast --exclude $(BENCH_EXCLUDE) --out runs/paper-time-varying
+	$(COMPARE) --field paper-time-varying --preset fast --exclude $(BENCH_EXCLUDE) --box-constraint false \
+		--out runs/paper-time-varying-nobox
+	$(PY) -m mintex.report runs/paper-time-varying-nobox
+
+# The box-constrained problem (paths must stay in the workspace; the best path often rides a wall):
+# the same solvers and pairs; its reports add Tables II/III over the trials whose optimum is interior.
+benchmark-box: benchmark-box-static benchmark-box-tv
+
+benchmark-box-static: $(STAMP)
+	$(COMPARE) --field paper-static --preset fast --exclude $(BENCH_EXCLUDE) --box-constraint true \
+		--out runs/paper-static
+	$(PY) -m mintex.report runs/paper-static
+
+benchmark-box-tv: $(STAMP)
+	$(COMPARE) --field paper-time-varying --preset fast --exclude $(BENCH_EXCLUDE) --box-constraint true \
+		--out runs/paper-time-varying
 	$(PY) -m mintex.report runs/paper-time-varying
 
 # Fixed goal: pinn-x0 and nn-x0 train once and answer every start.
@@ -47,17 +65,29 @@ benchmark-x0: $(STAMP)
 	$(PY) -m mintex.report runs/paper-static-goal
 
 # The seed paper's recipe (pinn --preset paper, annealing on) on the first 10 make-benchmark pairs
-# of each paper field, and without annealing on 5 static ones; reference gives delta. Hours.
+# of each paper field, and without annealing on 5 static ones, on the paper's formulation (no box
+# constraint); reference gives delta. Hours.
 PAPER_TIMEOUT ?= 3600
 COMPARE_PAPER := $(PY) -m mintex.compare --workers $(WORKERS) --timeout $(PAPER_TIMEOUT) --resume \
-	--preset paper --solvers pinn,reference
+	--preset paper --solvers pinn,reference --box-constraint false
 benchmark-paper: $(STAMP)
-	$(COMPARE_PAPER) --trials 10 --field paper-static --out runs/paper-anneal-static
-	$(PY) -m mintex.report runs/paper-anneal-static
-	$(COMPARE_PAPER) --trials 10 --field paper-time-varying --out runs/paper-anneal-time-varying
-	$(PY) -m mintex.report runs/paper-anneal-time-varying
-	$(COMPARE_PAPER) --trials 5 --field paper-static --option pinn.anneal=false --out runs/paper-noanneal-static
-	$(PY) -m mintex.report runs/paper-noanneal-static
+	$(COMPARE_PAPER) --trials 10 --field paper-static --out runs/paper-anneal-static-nobox
+	$(PY) -m mintex.report runs/paper-anneal-static-nobox
+	$(COMPARE_PAPER) --trials 10 --field paper-time-varying --out runs/paper-anneal-time-varying-nobox
+	$(PY) -m mintex.report runs/paper-anneal-time-varying-nobox
+	$(COMPARE_PAPER) --trials 5 --field paper-static --option pinn.anneal=false --out runs/paper-noanneal-static-nobox
+	$(PY) -m mintex.report runs/paper-noanneal-static-nobox
+
+# The paper's recipe read every way its text allows: a fractional-factorial screen of pinn --preset paper
+# (the readings: benchmarks/paper_readings.py, docs/pinn.md) with reference, READINGS_TRIALS pairs per
+# paper field, the paper's formulation (no box constraint), 10,000 epochs; one resumable run folder per
+# reading and field under runs/readings, then runs/readings/summary.md (beside Tables II/III). About 6 CPU
+# hours (3 h at two workers); interrupt and rerun to continue, the summary shows what is finished.
+READINGS_TRIALS ?= 5
+benchmark-paper-readings: $(STAMP)
+	$(PY) benchmarks/paper_readings.py run --trials $(READINGS_TRIALS) --workers $(WORKERS) \
+		--timeout $(PAPER_TIMEOUT) --out runs/readings
+	$(PY) benchmarks/paper_readings.py summary --out runs/readings
 
 # 3 trials, smoke preset, all solvers, then the report (replaced on every run). The goal is
 # fixed so that pinn-x0 and nn-x0 train once instead of once per trial; Gekko (no smoke preset) gets one guess.

@@ -96,7 +96,7 @@ class Transcription:
     Co-states: p(t_m,k) ~ -mu_k, mu_k the multiplier of the k-th defect."""
 
     def __init__(self, problem: Problem, N: int = 100, ipopt: dict | None = None,
-                 replay_tol: float = REPLAY_TOL):
+                 replay_tol: float = REPLAY_TOL, box="problem"):
         import casadi as ca
 
         self.problem, self.N, self.replay_tol = problem, int(N), float(replay_tol)
@@ -140,6 +140,21 @@ class Transcription:
         self._ubg = np.asarray(ca.evalf(opti.ubg)).ravel()
         self._unpack = ca.Function("unpack", [opti.x], [X, U, Um, T, Xm])
         self.ipopt_options = opts
+        self.box = problem.workspace
+        self.set_box(problem.workspace if box == "problem" and problem.box_constraint else
+                     None if box == "problem" else box)
+
+    def set_box(self, box) -> None:
+        """Bound the path to ``box`` ((x1 min, max), (x2 min, max)) on the nodes and the midpoints, or
+        leave it free (None): a change of the bounds only, the NLP is not rebuilt.  The default is
+        the workspace where the problem's box constrains it, else free."""
+        N = self.N
+        (a, b), (c, d) = ((-np.inf, np.inf), (-np.inf, np.inf)) if box is None else box
+        self._lbx[0: 2 * (N + 1)] = np.tile([a, c], N + 1)
+        self._ubx[0: 2 * (N + 1)] = np.tile([b, d], N + 1)
+        self._lbg[2 * N: 3 * N], self._ubg[2 * N: 3 * N] = a, b  # midpoint rows, in declaration order
+        self._lbg[3 * N: 4 * N], self._ubg[3 * N: 4 * N] = c, d
+        self.box = box
 
     def _pack(self, g: Guess) -> np.ndarray:
         """Decision vector in Opti's order: vec(X) (column-major), U, Um, tf."""
@@ -163,13 +178,15 @@ class Transcription:
         return Guess(x, psi_all[0::2], psi_all[1::2], tf or max(length, 1e-6) / self.problem.speed)
 
     def bent_path(self, start, goal, bend: float, m: int = 64) -> np.ndarray:
-        """A sine-shaped detour: lateral offset bend * |goal - start| * sin(pi s), clipped to the box."""
+        """A sine-shaped detour: lateral offset bend * |goal - start| * sin(pi s), clipped to the NLP's box."""
         start, goal = np.asarray(start, float), np.asarray(goal, float)
         d = goal - start
         n = np.array([-d[1], d[0]])
         s = np.linspace(0.0, 1.0, m)[:, None]
         pts = start + s * d + bend * np.sin(np.pi * s) * n
-        (a, b), (c, e) = self.problem.workspace
+        if self.box is None:
+            return pts
+        (a, b), (c, e) = self.box
         return np.clip(pts, [a, c], [b, e])
 
     # -- solving ------------------------------------------------------------------------

@@ -38,7 +38,7 @@ class PinnShootingOptions:
     tol: float = 1e-6  # converged: max |residual| (terminal miss [m], scaled H(tf)) below this
     rtol: float = 1e-10  # integration tolerance of the shooting and of the returned trajectory
     n_out: int = 501  # samples of the returned trajectory
-    stay_in_workspace: bool = True  # fail an extremal that leaves the workspace box
+    stay_in_workspace: bool = True  # fail an extremal that leaves the workspace box (where the box constrains)
 
 
 def _prefixed(exc: OptionError) -> OptionError:
@@ -152,7 +152,8 @@ class PinnShooting(Solver):
             return SolverOutput("failed", f"converged extremal cannot be integrated: {why}", None, pol.nfev, info)
         clearance = wall_clearance(problem.workspace, traj.x)
         info.update(cost=cost, wall_clearance=clearance)
-        if o.stay_in_workspace and not clearance >= -1e-6:  # in the box, up to 1e-6 m (as shooting-scipy)
+        # In the box, up to 1e-6 m (as shooting-scipy), where the box constrains the problem.
+        if o.stay_in_workspace and problem.box_constraint and not clearance >= -1e-6:
             return SolverOutput("failed", f"converged extremal leaves the workspace by {-clearance:.3g} m", None,
                                 pol.nfev, info)
         return SolverOutput("ok", f"LM from the {o.guess} guess converged in {pol.nfev} evaluations: "

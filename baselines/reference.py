@@ -4,6 +4,8 @@ Static fields: the fast-marching path of a fine grid (:mod:`mintex.eikonal`) and
 solved with the Hermite-Simpson NLP on N = 100, the ``polish`` cheapest distinct results re-solved on
 ``N_fine``, and :mod:`mintex.lower_bound` gives ``info["lower_bound"]`` and ``info["certified_gap"]``.
 Time-varying fields: the best of a wide multi-start polished on the fine mesh; best-known, no bound.
+Without the box constraint the path is bounded to a larger domain that grows while the answer
+touches its edge, and the bound covers the paths that leave it.
 
     python -m mintex.solve problem.json --solver reference [--option N_fine=400]
 
@@ -34,6 +36,10 @@ class ReferenceConfig:
     bound: bool = True  # static fields: compute the certified lower bound (mintex.lower_bound)
     bound_iterations: int = 1  # slowness corrections of the bound (each one more fast marching)
     checkpoints: bool = True  # record the cheapest coarse solution after each start (SolverOutput.checkpoints)
+    # Without the box constraint (Problem.box_constraint false):
+    domain_margin: float = 0.25  # the search domain: the workspace grown by this x its longer side a side
+    domain_grow: int = 3  # times the margin is doubled while the answer touches the domain's edge
+    bound_grid_max: int = 1201  # most nodes a side of the lower bound's grid (its box grows with the cost)
 
 
 @register
@@ -45,7 +51,8 @@ class Reference(Solver):
     description = ("fine-grid fast marching seed + collocation polish: best-known path; "
                    "static: certified lower bound, gap in the message")
     config_class = ReferenceConfig
-    option_bounds = {"N": 2, "N_fine": 2, "max_iter": 1, "fmm_grid": 3, "bound_iterations": 0}
+    option_bounds = {"N": 2, "N_fine": 2, "max_iter": 1, "fmm_grid": 3, "bound_iterations": 0,
+                     "domain_margin": 0.0, "domain_grow": 0, "bound_grid_max": 3}
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
@@ -58,14 +65,60 @@ class Reference(Solver):
         self.fine.warm_up()
 
     def solve(self, problem: Problem) -> SolverOutput:
+        """Without the box constraint the search runs on the workspace grown by ``domain_margin``; an answer
+        within one fast-marching spacing of that domain's edge doubles the margin and solves again."""
         import numpy as np
+
+        from mintex.evaluate import wall_clearance
+        from mintex.problem import solve_domain
+
+        cfg = self.cfg
+        rec = CheckpointRecorder(cfg.checkpoints)  # the clock starts with the solve
+        margin, grown = cfg.domain_margin, []
+        while True:
+            box = solve_domain(problem, margin)
+            out, tt, spacing = self._solve_in(problem, box, rec)
+            if problem.box_constraint or out.status != "ok":
+                break
+            clearance = wall_clearance(box, out.trajectory.x)
+            out.info.update(domain=[list(r) for r in box], domain_clearance=clearance, domain_grown=grown)
+            if clearance >= spacing or len(grown) >= cfg.domain_grow:
+                break
+            grown.append(margin)
+            margin *= 2
+        if out.status != "ok":
+            return out
+        info, res = out.info, out.trajectory
+        tv = problem.field.time_varying
+        kind = "best-known (multi-start; no bound on time-varying fields)"
+        if not problem.box_constraint:
+            clear = info["domain_clearance"] >= spacing
+            kind = kind.replace("best-known", "best-known without the box constraint" + (
+                "" if clear else f" (still at the edge of the domain grown {len(grown)} times)"))
+        if not tv:
+            fmm_cost = info["fmm_cost"]
+            info["fmm_gap"] = (float((fmm_cost - info["nlp_cost"]) / info["nlp_cost"])
+                               if np.isfinite(fmm_cost) else None)
+            kind = kind.replace("(multi-start; no bound on time-varying fields)", "(fast-marching seeded)")
+            if cfg.bound:
+                info.update(self._certificate(problem, tt, info["nlp_cost"]))
+                kind += f", certified within {info['certified_gap']:.2%} (J* >= {info['lower_bound']:.6g})"
+        msg = (f"{kind}: {info['best_start']} polished on N = {info['mesh']} (J_nlp = {info['nlp_cost']:.8g}, "
+               f"tf = {res.tf:.5g} s)")
+        return SolverOutput("ok", msg, res, out.iterations, info, checkpoints=rec.drop_answer(res))
+
+    def _solve_in(self, problem: Problem, box, rec) -> tuple[SolverOutput, object, float]:
+        """The multi-start and polish with the path bounded to ``box``: (the output, its message left to
+        :meth:`solve`; the fast marching; its grid spacing)."""
         from mintex.baselines import _nlp
 
         from mintex import eikonal
+        from mintex.problem import grid_points
 
         cfg, tv = self.cfg, problem.field.time_varying
-        rec = CheckpointRecorder(cfg.checkpoints)  # the clock starts with the solve
-        tt = eikonal.travel_time(problem, cfg.fmm_grid)
+        self.coarse.set_box(box)
+        self.fine.set_box(box)
+        tt = eikonal.travel_time(problem, grid_points(cfg.fmm_grid, problem.workspace, box), box=box)
         fmm_path, fmm_cost = eikonal.trace_path(tt, problem), tt.at(problem.start)
         bends = cfg.bends or (TV_BENDS if tv else STATIC_BENDS)
         paths = [("fmm", fmm_path)] + _nlp.start_paths(self.coarse, problem, bends, 0, True)
@@ -81,7 +134,7 @@ class Reference(Solver):
                 distinct.append(a)
         if not distinct:
             last = next((a.result.trajectory for a in reversed(attempts) if a.result.trajectory is not None), None)
-            return SolverOutput("failed", _nlp.failure_message(attempts), last, iters, info)
+            return SolverOutput("failed", _nlp.failure_message(attempts), last, iters, info), tt, tt.spacing
         polished = []  # (coarse attempt, fine result) for every converged polish
         info["polish"] = []
         for a in distinct[: max(1, cfg.polish)]:
@@ -98,21 +151,20 @@ class Reference(Solver):
         else:  # no polish converged: the coarse optimum is still a valid (less accurate) answer
             best, res, mesh = distinct[0], distinct[0].result, cfg.N
         info.update(best_start=best.label, nlp_cost=res.cost, mesh=mesh, tf=res.trajectory.tf)
-        kind = "best-known (multi-start; no bound on time-varying fields)"
-        if not tv:
-            info["fmm_gap"] = float((fmm_cost - res.cost) / res.cost) if np.isfinite(fmm_cost) else None
-            kind = "best-known (fast-marching seeded)"
-            if cfg.bound:
-                info.update(self._certificate(problem, tt, res.cost))
-                kind += f", certified within {info['certified_gap']:.2%} (J* >= {info['lower_bound']:.6g})"
-        msg = (f"{kind}: {best.label} polished on N = {mesh} (J_nlp = {res.cost:.8g}, "
-               f"tf = {res.trajectory.tf:.5g} s)")
-        return SolverOutput("ok", msg, res.trajectory, iters, info, checkpoints=rec.drop_answer(res.trajectory))
+        return SolverOutput("ok", "", res.trajectory, iters, info), tt, tt.spacing
 
     def _certificate(self, problem: Problem, tt, cost: float) -> dict:
-        """The lower bound of the optimum from the seed's fast marching (:mod:`mintex.lower_bound`)."""
-        from mintex.lower_bound import lower_bound
+        """The lower bound of the optimum (:mod:`mintex.lower_bound`): from the seed's fast marching in the
+        box; without the box constraint over every path (a grid on a box that leaving cannot pay for)."""
+        from mintex.lower_bound import free_lower_bound, lower_bound
 
-        lb = lower_bound(problem, tt, iterations=self.cfg.bound_iterations)
+        cfg = self.cfg
+        if problem.box_constraint:
+            lb = lower_bound(problem, tt, iterations=cfg.bound_iterations)
+            extra = {}
+        else:
+            lb = free_lower_bound(problem, cost, cfg.fmm_grid, cfg.bound_iterations, cfg.bound_grid_max)
+            extra = {"bound_box": [list(r) for r in lb.box], "bound_grid": lb.grid, "bound_inside": lb.inside,
+                     "bound_leave": lb.leave}
         return {"lower_bound": lb.value, "certified_gap": float((cost - lb.value) / cost),
-                "bound_ratio_min": lb.ratio_min, "bound_s": lb.seconds}
+                "bound_ratio_min": lb.ratio_min, "bound_s": lb.seconds, **extra}

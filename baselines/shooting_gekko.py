@@ -87,7 +87,7 @@ class ShootingGekko(Solver):
                  in_box_first: bool = False) -> list[tuple[float, float, np.ndarray | None]]:
         """(psi0, tf, profile (n, 4) of x1, x2, psi, J or None) for up to ``count`` guesses.
         ``in_box_first``: examine ``sweep_candidates`` sweep candidates and put those whose path
-        stays in the workspace box first (Gekko bounds x to the box)."""
+        stays in the workspace box first (Gekko bounds x to the box) where the box constrains the problem."""
         o, n = self.cfg, self.cfg.nodes
         tau = np.linspace(0.0, 1.0, n)
         base = float(np.arctan2(*(problem.xf - problem.x0)[::-1]))
@@ -101,7 +101,8 @@ class ShootingGekko(Solver):
         for psi0, tc in zip(cands.psi0, cands.t):
             sol = ode.integrate(psi0, tc, 1e-8, t_eval=tau * tc)
             if sol.success and sol.y.shape[1] == n:
-                ok = not in_box_first or wall_clearance(problem.workspace, sol.y[:2].T) >= 0.0
+                ok = not (in_box_first and problem.box_constraint) or wall_clearance(
+                    problem.workspace, sol.y[:2].T) >= 0.0
                 (inside if ok else outside).append((float(psi0), float(tc), sol.y.T.copy()))
         out = (inside + outside)[:count]
         return out or [(base, problem.distance / problem.speed, None)]
@@ -164,8 +165,10 @@ class ShootingGekko(Solver):
     def _model(self, m, problem: Problem, prof, tf0: float, trust: float, nodes: int | None) -> dict:
         """The paper's reduced heading TPBVP in the Gekko model ``m`` (its variables by name, started
         from ``prof``) and its options."""
+        from mintex.problem import solve_domain
+
         o, v, lam, f = self.cfg, problem.speed, problem.lam, problem.field
-        (a, b), (c, d) = problem.workspace
+        (a, b), (c, d) = solve_domain(problem)  # the box; a larger domain without the box constraint
         x1 = m.Var(value=prof[:, 0], lb=a, ub=b)
         x2 = m.Var(value=prof[:, 1], lb=c, ub=d)
         x1.value[0], x2.value[0] = problem.x0  # fixed initial state (Var's default fixed_initial)

@@ -2,9 +2,9 @@
 
 Static fields use the paper's reduced heading ODE, unknowns (psi0, tf): a heading sweep,
 graph-seeded multiple shooting, batched Newton and a ``least_squares`` polish, then a search for
-wall-riding extremals (``boundary_arcs``).  Time-varying fields use co-state shooting on the full
-system, unknowns (p(0), tf).  The methods live in :mod:`mintex.baselines._shooting`; this module is
-the solver adapter (options: :class:`ShootingOptions`).
+wall-riding extremals (``boundary_arcs``; only where the box constrains the problem).  Time-varying
+fields use co-state shooting on the full system, unknowns (p(0), tf).  The methods live in
+:mod:`mintex.baselines._shooting`; this module is the solver adapter (options: :class:`ShootingOptions`).
 
     python -m mintex.solve problem.json --solver shooting-scipy [--option headings=36]
         [--option boundary_arcs=false] [--option wall_rays=60]
@@ -42,7 +42,7 @@ class ShootingOptions:
     polish: int = 3  # cheapest distinct extremals polished (those within 1% of the best polished)
     polish_iter: int = 20  # least_squares evaluations per polish
     n_out: int = 501  # samples of the returned trajectory
-    stay_in_workspace: bool = True  # drop extremals that leave the workspace box
+    stay_in_workspace: bool = True  # drop extremals that leave the workspace box (where the box constrains)
     graph_grid: int = 81  # static: grid of the Dijkstra seed that centres a dense local fan (0 = off)
     fan_rays: int = 0  # rays of a dense local fan around the grid path's heading (0 = off: multiple shooting wins)
     fan_width: float = 0.25  # its half-width [rad]
@@ -51,7 +51,7 @@ class ShootingOptions:
     fan_depth: int = 16  # bisection levels in that fan (2^-16 of its ray spacing)
     fan_max_rays: int = 32  # new rays per bisection level in that fan
     radii: tuple = (0.7, 1.0, 1.4)  # time-varying: multiples of (lam + c(x0, 0))/v swept for |p(0)|
-    boundary_arcs: bool = True  # static: also try extremals that ride a wall of the workspace
+    boundary_arcs: bool = True  # static, box-constrained: also try extremals that ride a wall of the workspace
     wall_rays: int = 40  # rays per wall and heading of the wall sweep (0.75 m apart on the paper box)
     wall_grid: int = 200  # time samples of the wall sweep
     wall_depth: int = 5  # refinement levels of the wall sweep's crossing / tangency intervals
@@ -89,7 +89,7 @@ class ShootingScipy(Solver):
         rec = CheckpointRecorder(o.checkpoints)
         interior = interior_extremal(m, problem, o, rec if rec.enabled else None)
         best, iters, info, why = interior.best, interior.steps, interior.info, interior.why
-        walls = o.boundary_arcs and isinstance(m, StaticShooting)
+        walls = o.boundary_arcs and isinstance(m, StaticShooting) and problem.box_constraint
         if walls:
             info["boundary_arc"] = False
             search = wall_extremal(m.ode.at(problem), m.graph, o, np.inf if best is None else best.cost)
@@ -104,7 +104,8 @@ class ShootingScipy(Solver):
         cost, traj, res = best
         rec.drop_answer(traj)  # the answer itself is SolverOutput.trajectory
         info.update(cost=cost, residual=res)
-        found = f"{info.get('n_in_workspace', 0)} extremal(s) in the workspace"
+        found = f"{info.get('n_in_workspace', 0)} extremal(s)" + (" in the workspace" if problem.box_constraint
+                                                                   else " (no box constraint)")
         if walls:
             found += f", {info.get('n_boundary_extremals', 0)} with a boundary arc"
         which = " (rides the wall)" if info.get("boundary_arc") else ""

@@ -29,8 +29,9 @@ from mintex.cli import ArgumentParser, UsageError, run_main
 from mintex.evaluate import MISS_TOL_DIVISOR
 from mintex.loader import load_field_spec
 from mintex.problem import Problem, ProblemError
+from mintex.progress import Progress, print_summary
 from mintex.rows import add_deltas, clean
-from mintex.runstore import CHECKPOINTS_FIELD, RunStore
+from mintex.runstore import CHECKPOINTS_FIELD, RunFolderBusy, RunLock, RunStore
 from mintex.variants import select_solvers, solver_config, variant
 
 PRESETS = ("fast", "paper", "smoke")
@@ -46,9 +47,10 @@ IDENTITY_DEFAULTS = {"repeats": 1, "seeding": {}}  # the value of a key a stored
 # ---------------------------------------------------------------------------------------
 def build_parser() -> ArgumentParser:
     ap = ArgumentParser(prog="python -m mintex.compare", description=__doc__.split("\n")[0],
-                        epilog="A row is feasible when its replayed terminal miss and workspace excursion are "
-                               f"within the workspace's longer side / {MISS_TOL_DIVISOR} (0.05 m on the paper's "
-                               "30 m workspace), recorded in metres as the row's miss_tol.")
+                        epilog="A row is feasible when its replayed terminal miss (and, with the box constraint, "
+                               "its workspace excursion) is within the workspace's longer side / "
+                               f"{MISS_TOL_DIVISOR} (0.05 m on the paper's 30 m workspace), recorded in metres "
+                               "as the row's miss_tol.")
     ap.add_argument("--trials", type=int, default=50, help="number of endpoint pairs (default 50)")
     ap.add_argument("--field", default="paper-static",
                     help="field preset (paper-static, paper-time-varying, random:SEED, random-tv:SEED) "
@@ -66,6 +68,9 @@ def build_parser() -> ArgumentParser:
     ap.add_argument("--min-separation", type=float, default=None, metavar="METRES",
                     help="minimum start-goal distance in metres (default: the workspace's longer side / 3, "
                          "10 m on the paper's)")
+    ap.add_argument("--box-constraint", choices=("true", "false"), default=None,
+                    help="true: the workspace box constrains the paths; false: the paper's formulation, the box "
+                         "only frames the pairs (default: the problem file's box_constraint, true for presets)")
     ap.add_argument("--goal", type=float, nargs=2, metavar=("X1", "X2"),
                     help="fix the goal of every pair (only starts are sampled)")
     ap.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT,
@@ -84,7 +89,11 @@ def build_parser() -> ArgumentParser:
                     help="run on a Dask distributed scheduler (host:port), or local:N for a LocalCluster")
     ap.add_argument("--out", help="run folder (default runs/<field>-<preset>)")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out (only missing solves)")
-    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    bar = ap.add_mutually_exclusive_group()
+    bar.add_argument("--progress", dest="progress", action="store_const", const=True, default=None,
+                     help="draw the progress bar even when stderr is not a terminal")
+    bar.add_argument("--no-progress", dest="progress", action="store_const", const=False,
+                     help="no progress bar (default: a bar only when stderr is a terminal)")
     return ap
 
 
@@ -170,6 +179,8 @@ def resolve(args) -> dict:
     if args.min_separation is not None and not (np.isfinite(args.min_separation) and args.min_separation >= 0):
         raise UsageError(f"--min-separation {args.min_separation}: must be >= 0")
     problem, field_name = load_field_spec(args.field, "--field")  # a ProblemError names the preset or file
+    if args.box_constraint is not None:
+        problem = problem.with_box_constraint(args.box_constraint == "true")
     min_sep = default_min_separation(problem.workspace) if args.min_separation is None else args.min_separation
     goal = None
     if args.goal is not None:
@@ -184,7 +195,8 @@ def resolve(args) -> dict:
         raise UsageError(f"--min-separation {min_sep:g}: {exc}") from None
     names, options = select_solvers(args.solvers, args.option, args.exclude)
     solver_part, presets = solver_config(args, names, options)
-    out = Path(args.out) if args.out else Path("runs") / f"{field_name}-{args.preset}"
+    free = "" if problem.box_constraint else "-nobox"
+    out = Path(args.out) if args.out else Path("runs") / f"{field_name}-{args.preset}{free}"
     config = {
         "field": args.field, "problem": problem.to_json(), "trials": args.trials, "seed": args.seed,
         "min_separation": min_sep, "goal": goal, "preset": args.preset, **solver_part,
@@ -200,47 +212,6 @@ def resolve(args) -> dict:
 # ---------------------------------------------------------------------------------------
 # The run
 # ---------------------------------------------------------------------------------------
-class Progress:
-    """tqdm bar with ETA and running success counts (ok and feasible / finished) per solver."""
-
-    def __init__(self, total: int, names, known: list[dict], enabled: bool, desc: str):
-        self.names = names
-        self.done = {n: 0 for n in names}
-        self.good = {n: 0 for n in names}
-        for r in known:
-            self._count(r)
-        self.bar, self.desc = None, desc
-        if enabled:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, desc=desc, unit="solve", file=sys.stderr, mininterval=0.5,
-                            dynamic_ncols=True)
-            self._postfix()
-
-    def _count(self, r):
-        self.done[r["solver"]] += 1
-        self.good[r["solver"]] += int(r["status"] == "ok" and bool(r["feasible"]))
-
-    def _postfix(self):
-        self.bar.set_postfix_str(" ".join(f"{n} {self.good[n]}/{self.done[n]}" for n in self.names))
-
-    def update(self, row):
-        self._count(row)
-        if self.bar is not None:
-            self.bar.update(1)
-            self._postfix()
-
-    def now(self, trial: int, solver: str, repeat: int = 0) -> None:
-        """Show what runs now (a first solve includes the solver's build, which can take minutes)."""
-        if self.bar is not None:
-            more = f" repeat {repeat}" if repeat else ""
-            self.bar.set_description_str(f"{self.desc} trial {trial} {solver}{more}")
-
-    def close(self):
-        if self.bar is not None:
-            self.bar.close()
-
-
 class Terminated(SystemExit):
     """Raised in the runner by SIGTERM (exit status 143), so that the run stops as on Ctrl-C:
     a local pool is stopped at once (workers and solver processes killed), finished rows are kept."""
@@ -259,9 +230,28 @@ def _stop_on_sigterm():
     return lambda: signal.signal(signal.SIGTERM, old)
 
 
+def take_folder(r: dict, resume: bool) -> RunLock:
+    """The run folder's writer lock (mintex.runstore.RunLock), after every check and before anything is
+    written; a folder another process writes is refused (UsageError: exit 2, naming its pid).  Under the
+    lock the folder is checked again: it may have changed between resolve() and now."""
+    try:
+        lock = r["store"].lock()
+    except RunFolderBusy as exc:
+        raise UsageError(f"--out {exc}") from None
+    except OSError as exc:
+        raise UsageError(f"--out {r['store'].path}: cannot take the run folder's lock ({exc})") from None
+    try:
+        check_resume(r["store"], r["config"], resume)
+    except BaseException:
+        lock.release()
+        raise
+    return lock
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     r = resolve(args)
+    lock = take_folder(r, args.resume)
     restore = _stop_on_sigterm()
     try:
         return _run(args, r, argv)
@@ -271,6 +261,7 @@ def main(argv=None) -> int:
         raise
     finally:
         restore()
+        lock.release()
 
 
 def write_run_files(store: RunStore, config: dict, pairs, problem, argv) -> tuple[dict, threading.Thread]:
@@ -331,7 +322,7 @@ def _run(args, r, argv) -> int:
     tasks = [(t, *k) for t in range(config["trials"]) if t not in complete
              for k in expected if (t, *k) not in pending]
     known = [row for t in complete if t < config["trials"] for row in complete[t]] + list(pending.values())
-    progress = Progress(len(tasks), names, known, not args.no_progress, store.path.name)
+    progress = Progress(len(tasks), names, known, args.progress, store.path.name)
     seen_info: set[str] = set()
     if args.dask:
         results = executors.run_dask(spec, tasks, args.dask)
@@ -366,24 +357,6 @@ def _run(args, r, argv) -> int:
     rows = [row for row in store.finalize(expected) if row["trial"] < config["trials"]]
     print_summary(rows, names, store.path, config)
     return 0
-
-
-def print_summary(rows, names, path, config=None) -> None:
-    print(f"{len(rows)} rows in {path / 'results.jsonl'}")
-    repeats = (config or {}).get("repeats", 1)
-    for n in names:
-        mine = [r for r in rows if r["solver"] == n]
-        good = [r for r in mine if r["status"] == "ok" and r["feasible"]]
-        walls = [r["wall_time_s"] for r in good if r["wall_time_s"] is not None]
-        cpus = [r["cpu_s"] for r in good if r.get("cpu_s") is not None]
-        med = f"{np.median(walls):.3g} s" if walls else "-"
-        cpu = f"{np.median(cpus):.3g} s" if cpus else "-"
-        note = ""
-        if repeats > 1:
-            k = (config or {}).get("solver_repeats", {}).get(n, 1)
-            note = f"  ({k} repeats)" if k > 1 else "  (deterministic: 1 repeat)"
-        print(f"  {n:16s} ok+feasible {len(good)}/{len(mine)}  median wall {med}  median CPU {cpu}{note}")
-    print(f"report: python -m mintex.report {path}")
 
 
 if __name__ == "__main__":

@@ -53,24 +53,24 @@ def mean_field(field: Field) -> Field:
     return replace(field, kind="static", scale=0.75 * field.scale)
 
 
-def grid_axes(problem: Problem, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """The n x n grid's axes (g1, g2) on the workspace box, edges included."""
-    (a, b), (c, d) = problem.workspace
+def grid_axes(problem: Problem, n: int, box=None) -> tuple[np.ndarray, np.ndarray]:
+    """The n x n grid's axes (g1, g2) on ``box`` (default the workspace box), edges included."""
+    (a, b), (c, d) = problem.workspace if box is None else box
     return np.linspace(a, b, n), np.linspace(c, d, n)
 
 
 def travel_time(problem: Problem, n: int = 301, order: int = 2, field: Field | None = None,
-                goal=None, slowness: np.ndarray | None = None) -> TravelTime:
-    """Solve |grad T| = (lam + c)/v from the goal on an n x n grid of the workspace (static field;
-    a time-varying field is replaced by ``field`` or by its time average); ``goal`` overrides the
-    problem's goal; ``slowness`` (n, n), indexed [j, i] = (x2, x1), replaces (lam + c)/v on the
-    grid (:mod:`mintex.lower_bound` lowers it where the grid's solution is too steep)."""
+                goal=None, slowness: np.ndarray | None = None, box=None) -> TravelTime:
+    """Solve |grad T| = (lam + c)/v from the goal on an n x n grid of ``box`` (default the
+    workspace; static field; a time-varying field is replaced by ``field`` or by its time average);
+    ``goal`` overrides the problem's goal; ``slowness`` (n, n), indexed [j, i] = (x2, x1), replaces
+    (lam + c)/v on the grid (:mod:`mintex.lower_bound` lowers it where the grid's solution is too steep)."""
     import skfmm
 
     goal = np.asarray(problem.goal if goal is None else goal, float)
 
     f = field if field is not None else mean_field(problem.field)
-    g1, g2 = grid_axes(problem, n)
+    g1, g2 = grid_axes(problem, n, box)
     X1, X2 = np.meshgrid(g1, g2)  # (n2, n1)
     dx = (g1[1] - g1[0], g2[1] - g2[0])
     r0 = 1.5 * max(dx)
@@ -136,9 +136,15 @@ def trace_paths(tt: TravelTime, workspace, starts, goal, step: float | None = No
     return np.stack(pts, 1)
 
 
+def grid_box(tt: TravelTime):
+    """The box ((x1 min, max), (x2 min, max)) that the grid of ``tt`` covers."""
+    return ((float(tt.g1[0]), float(tt.g1[-1])), (float(tt.g2[0]), float(tt.g2[-1])))
+
+
 def trace_path(tt: TravelTime, problem: Problem, step: float | None = None, max_steps: int = 20000) -> np.ndarray:
-    """Follow -grad T from the start to the goal (midpoint rule); (m, 2) points, start and goal included."""
-    return trace_paths(tt, problem.workspace, problem.x0[None], problem.xf, step, max_steps)[0]
+    """Follow -grad T from the start to the goal (midpoint rule) inside the grid's box; (m, 2)
+    points, start and goal included."""
+    return trace_paths(tt, grid_box(tt), problem.x0[None], problem.xf, step, max_steps)[0]
 
 
 def resample(paths: np.ndarray, n: int) -> np.ndarray:
@@ -156,6 +162,10 @@ def resample(paths: np.ndarray, n: int) -> np.ndarray:
 
 
 def seed_path(problem: Problem, n: int = 301, order: int = 2, field: Field | None = None):
-    """(path (m, 2), estimated cost) of the fast-marching seed for this problem's endpoints."""
-    tt = travel_time(problem, n, order, field)
+    """(path (m, 2), estimated cost) of the fast-marching seed for this problem's endpoints, on the
+    problem's :func:`mintex.problem.solve_domain` (n nodes across the workspace, the same spacing beyond)."""
+    from mintex.problem import grid_points, solve_domain
+
+    box = solve_domain(problem)
+    tt = travel_time(problem, grid_points(n, problem.workspace, box), order, field, box=box)
     return trace_path(tt, problem), tt.at(problem.start)

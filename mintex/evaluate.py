@@ -3,7 +3,8 @@
 :func:`evaluate` (a :class:`~mintex.trajectory.Trajectory`) and :func:`score` (a solver's output) give
 an :class:`Evaluation`: ``cost`` on the solver's own trajectory, the paper's ``cost_paper``, the
 replay's ``terminal_miss``, ``replay_cost`` and ``flown_cost``, ``workspace_excursion``, ``feasible``
-(both within ``miss_tol``, default :func:`miss_tolerance`) and the unweighted residuals L1-L9 (missing
+(the miss, and the excursion when the box constrains the problem, within ``miss_tol``, default
+:func:`miss_tolerance`) and the unweighted residuals L1-L9 (missing
 co-states recovered: :func:`recover_costates`).  Every delta is computed on the credited cost
 max(``cost``, ``flown_cost``) (:func:`credited_cost`, :func:`relative_gaps`);
 :func:`score_checkpoints` scores intermediate answers the same way.
@@ -213,7 +214,8 @@ def miss_tolerance(workspace) -> float:
 
 def evaluate(problem: Problem, traj: Trajectory | None, miss_tol: float | None = None) -> Evaluation:
     """Score one trajectory; an unusable one gives NaNs and ``feasible = False``.  ``miss_tol``
-    [m] bounds the replay's terminal miss and the workspace excursion (default :func:`miss_tolerance`)."""
+    [m] bounds the replay's terminal miss and, when ``problem.box_constraint``, the workspace
+    excursion (default :func:`miss_tolerance`)."""
     ev = Evaluation(miss_tol=miss_tolerance(problem.workspace) if miss_tol is None else float(miss_tol))
     miss_tol = ev.miss_tol
     if traj is None or traj.check() is not None:
@@ -228,8 +230,10 @@ def evaluate(problem: Problem, traj: Trajectory | None, miss_tol: float | None =
     dense = _spline(traj.t, traj.x)(np.linspace(0.0, traj.tf, 2048))
     pts = [traj.x, dense] + ([replayed[:, 1:]] if replayed is not None else [])
     ev.workspace_excursion = workspace_excursion(problem, np.vstack(pts))
+    # The box counts only where it constrains the problem; without it (the paper's formulation) the
+    # excursion is still recorded but a path may leave the box.
     ev.feasible = bool(np.isfinite(ev.terminal_miss) and ev.terminal_miss <= miss_tol
-                       and ev.workspace_excursion <= miss_tol)
+                       and (ev.workspace_excursion <= miss_tol or not problem.box_constraint))
     return ev
 
 

@@ -20,7 +20,7 @@ from scipy.interpolate import CubicSpline, make_interp_spline  # noqa: E402
 
 from mintex import threat  # noqa: E402
 from mintex.evaluate import trajectory_table  # noqa: E402
-from mintex.plotting import draw_endpoints, draw_field, plot_trajectories  # noqa: E402
+from mintex.plotting import draw_endpoints, draw_field, frame, plot_trajectories  # noqa: E402
 from mintex.problem import Problem  # noqa: E402
 from mintex.trajectory import Trajectory  # noqa: E402
 
@@ -75,7 +75,8 @@ def _pair(ax, t, got, want, got_label, want_label, title):
 
 
 def _heat(ax, problem: Problem, traj_by_label: dict, t: float = 0.0, numbered: bool = False):
-    draw_field(ax, problem, t, n=150)
+    box = frame(problem, traj_by_label.values())
+    draw_field(ax, problem, t, n=150, box=box)
     for k, (label, tr) in enumerate(traj_by_label.items()):
         ax.plot(tr.x[:, 0], tr.x[:, 1], lw=2, color=f"C{(k + 1) % 10}", label=label)
         if numbered:
@@ -84,7 +85,7 @@ def _heat(ax, problem: Problem, traj_by_label: dict, t: float = 0.0, numbered: b
     if not numbered:
         draw_endpoints(ax, problem)
     ax.legend(fontsize=7, loc="upper left", framealpha=0.8)
-    (a, b), (c, d) = problem.workspace
+    (a, b), (c, d) = box
     ax.set_xlim(a, b)
     ax.set_ylim(c, d)
 
@@ -151,8 +152,25 @@ def multipath(problem: Problem, trajectories: dict[int, Trajectory], stem, title
     return save(fig, stem)
 
 
-def boxplots(values: dict[str, list[float]], stem, ylabel: str, title: str, log: bool = False) -> list[str]:
-    """One box per solver (solvers without values are shown empty)."""
+def symlog_ticks(lo: float, hi: float, linthresh: float, most: int = 6) -> list[float]:
+    """Ticks of a symlog axis over [lo, hi]: 0 and at most ``most`` powers of ten per sign, above
+    ``linthresh`` (a label there would touch the one at 0) up to the first at or beyond the data."""
+    k0 = int(np.floor(np.log10(linthresh)))
+    ticks = [0.0]
+    for sign, end in ((1.0, hi), (-1.0, -lo)):
+        if end <= linthresh and sign < 0:
+            continue
+        k1 = max(k0 + 1, int(np.ceil(np.log10(max(end, linthresh)))))
+        step = int(np.ceil((k1 - k0) / most))
+        ticks += [sign * 10.0 ** k for k in range(k1, k0, -step)]
+    return sorted(ticks)
+
+
+def boxplots(values: dict[str, list[float]], stem, ylabel: str, title: str, log: bool = False,
+             symlog: float | None = None) -> list[str]:
+    """One box per solver (solvers without values are shown empty).  ``log``: log axis, values <= 0
+    left out; ``symlog``: symmetric log axis, linear within +-symlog (zero and negative values kept),
+    with the zero line marked, so that one outlier does not flatten the solvers that sit at 0."""
     names = list(values)
     fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * len(names) + 2), 4.5))
     data = [np.asarray([v for v in values[n] if v is not None and np.isfinite(v)], float) for n in names]
@@ -164,6 +182,15 @@ def boxplots(values: dict[str, list[float]], stem, ylabel: str, title: str, log:
         ax.plot(np.full(d.size, i) + np.linspace(-0.12, 0.12, d.size), d, ".", color="C1", alpha=0.6, ms=4)
     if log:
         ax.set_yscale("log")
+    elif symlog is not None:
+        ax.set_yscale("symlog", linthresh=symlog, linscale=0.5)
+        seen = np.concatenate([d for d in data if d.size] or [np.zeros(1)])
+        ax.set_yticks(symlog_ticks(float(seen.min()), float(seen.max()), symlog))
+        if seen.min() >= 0:  # keep the zero line off the frame
+            ax.set_ylim(bottom=-symlog)
+        ax.axhline(0.0, color="0.35", lw=0.9, ls="--", zorder=0)
+        ax.text(0.01, 0.99, f"dashed: 0; symlog axis, linear within ±{symlog:g}", transform=ax.transAxes,
+                fontsize=7, color="0.4", va="top")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(axis="y", alpha=0.3)

@@ -4,7 +4,8 @@ From the fast-marching cost-to-go T (:mod:`mintex.eikonal`), :func:`lower_bound`
 phi = F(T_I) (T_I piecewise linear on a triangulation, :func:`triangle_ratios`; F by
 :func:`level_scaling`) whose slope on each triangle stays below a rigorous lower bound of
 rho = (lam + c)/v (:func:`hessian_bound`), so J* >= phi(start) - phi(goal) for paths in the box;
-``iterations`` improve T and march again, and the largest bound is kept.
+``iterations`` improve T and march again, and the largest bound is kept.  Without the box
+constraint, :func:`free_lower_bound` adds the paths that leave a larger box (:func:`leave_bound`).
 
     lb = lower_bound(problem, tt, iterations=1)   # lb.value <= J*; tt from eikonal.travel_time
 
@@ -155,13 +156,27 @@ def walls_raised(T: np.ndarray) -> np.ndarray:
     return T
 
 
+def rounding_margin(problem: Problem, value: float, f_max: float, bins: int) -> float:
+    """What floating point can take off a computed bound ``value`` (docs/classical.md, The lower bound,
+    rounding): every computed slope r_K |g_K| is within a relative (16 + 4 peaks) u of the exact
+    rho_K it was checked against (u = 2^-53: differences, hypot, a division, the peaks' exp and their
+    sum, each within a few ulp), so the computed phi is a valid bound for rho (1 + eps) and
+    J* >= value / (1 + eps); the cumulative sum F of ``bins`` slopes and the two interpolations add at
+    most (bins + 8) u f_max, f_max = F's largest value."""
+    u = float(np.finfo(float).eps) / 2.0
+    eps = (16 + 4 * len(problem.field.rbf)) * u
+    return eps * abs(value) + (bins + 8) * u * abs(f_max)
+
+
 def bound_from(problem: Problem, T: np.ndarray, g1, g2, rates: np.ndarray):
-    """(LB, ratio_min, ratio per square (n2-1, n1-1)) for one grid function T (walls raised)."""
+    """(LB, ratio_min, ratio per square (n2-1, n1-1)) for one grid function T (walls raised); LB has
+    its :func:`rounding_margin` taken off."""
     T = walls_raised(T)
     main, ratio, lo, hi = triangle_ratios(T, g1, g2, rates)
     edges, F = level_scaling(ratio, lo, hi)
     phi = [np.interp(interpolant(T, g1, g2, main, x), edges, F) for x in (problem.x0, problem.xf)]
-    return float(phi[0] - phi[1]), float(ratio.min()), ratio.min(axis=0)
+    value = float(phi[0] - phi[1])
+    return value - rounding_margin(problem, value, float(F[-1]), F.size), float(ratio.min()), ratio.min(axis=0)
 
 
 def straight_bound(problem: Problem) -> float:
@@ -170,27 +185,31 @@ def straight_bound(problem: Problem) -> float:
 
 
 def lower_bound(problem: Problem, tt: eikonal.TravelTime | None = None, n: int = 601,
-                iterations: int = 1) -> LowerBound:
-    """J* >= LowerBound.value for a static field; ``tt`` is a fast-marching solution on the grid of
-    :func:`mintex.eikonal.grid_axes` (computed with ``n`` when None).  Each iteration multiplies the
-    slowness at every node by the least ratio of its squares and marches again."""
+                iterations: int = 1, box=None) -> LowerBound:
+    """J* >= LowerBound.value for a static field, over the paths that stay in ``box`` (default the
+    workspace); ``tt`` is a fast-marching solution on the grid of :func:`mintex.eikonal.grid_axes`
+    on that box (computed with ``n`` when None).  Each iteration multiplies the slowness at every
+    node by the least ratio of its squares and marches again.  Without the box constraint,
+    :func:`free_lower_bound` covers every path."""
     if problem.field.time_varying:
         raise ValueError("field.kind = time_varying: the lower bound covers static fields only")
     t_start = time.perf_counter()
+    box = problem.workspace if box is None else box
     if tt is None:
-        tt = eikonal.travel_time(problem, n)
+        tt = eikonal.travel_time(problem, n, box=box)
     n = tt.g1.size
-    (a, b), (c0, d) = problem.workspace
+    (a, b), (c0, d) = box
     if (tt.g1[0], tt.g1[-1], tt.g2[0], tt.g2[-1]) != (a, b, c0, d) or tt.g2.size != n:
-        raise ValueError("travel time: its grid must be the n x n grid of the whole workspace")
+        raise ValueError("travel time: its grid must be the n x n grid of the whole box")
     X1, X2 = np.meshgrid(tt.g1, tt.g2)
     c = threat.value(problem.field, X1, X2, 0.0)
     rates = triangle_rates(problem, tt.g1, tt.g2, c)
     best, best_ratio = straight_bound(problem), None
+    best -= 8 * float(np.finfo(float).eps) * abs(best)  # its few products and the hypot, rounded
     slowness, T = (problem.lam + c) / problem.speed, tt.T
     for k in range(iterations + 1):
         if k:
-            T = eikonal.travel_time(problem, n, slowness=slowness).T
+            T = eikonal.travel_time(problem, n, slowness=slowness, box=box).T
         value, rmin, per_square = bound_from(problem, T, tt.g1, tt.g2, rates)
         if value > best:
             best, best_ratio = value, rmin
@@ -199,6 +218,49 @@ def lower_bound(problem: Problem, tt: eikonal.TravelTime | None = None, n: int =
                    (slice(1, None), slice(None, -1)), (slice(1, None), slice(1, None))):
             node[sl] = np.minimum(node[sl], per_square)
         slowness = slowness * node
-    # Rounding: every step is a few float64 operations per value; 1e-12 relative covers them.
-    best -= 1e-12 * abs(best)
     return LowerBound(best, best_ratio, n, iterations, time.perf_counter() - t_start)
+
+
+def edge_distance(box, x) -> float:
+    """The distance from a point x inside ``box`` to the box's boundary."""
+    (a, b), (c, d) = box
+    return float(min(x[0] - a, b - x[0], x[1] - c, d - x[1]))
+
+
+def floor_rate(problem: Problem) -> float:
+    """(lam + floor of c)/v: the least cost per metre of any path."""
+    return (problem.lam + problem.field.lower_bound()) / problem.speed
+
+
+def leave_bound(problem: Problem, box) -> float:
+    """A lower bound of the cost of any path that leaves ``box``: it flies from the start to the box's
+    boundary and back from it to the goal, at a cost rate of at least :func:`floor_rate`."""
+    return floor_rate(problem) * (edge_distance(box, problem.x0) + edge_distance(box, problem.xf))
+
+
+@dataclass
+class FreeLowerBound(LowerBound):
+    """J* >= ``value`` over every path (no box constraint): min(the bound in ``box``, ``leave``)."""
+
+    box: tuple = ()  # the box the grid bound covers
+    inside: float = float("nan")  # the bound over the paths that stay in ``box``
+    leave: float = float("nan")  # the bound over the paths that leave it (:func:`leave_bound`)
+
+
+def free_lower_bound(problem: Problem, cost: float, n: int = 601, iterations: int = 1,
+                     max_grid: int = 1201) -> FreeLowerBound:
+    """J* >= value for a static field without the box constraint.  The grid bound is computed on the
+    workspace grown until :func:`leave_bound` reaches ``cost`` (a known path's cost, so that leaving
+    cannot pay), with the spacing of an n-node grid across the workspace and
+    at most ``max_grid`` nodes a side; the bound is the lesser of the two, so it holds whatever ``cost`` is."""
+    from mintex.problem import grid_points, grown
+
+    d0 = edge_distance(problem.workspace, problem.x0) + edge_distance(problem.workspace, problem.xf)
+    grow = max(0.0, 0.5 * (cost / floor_rate(problem) - d0)) if np.isfinite(cost) else 0.0
+    box = grown(problem.workspace, float(np.nextafter(grow, np.inf)) if grow > 0 else 0.0)
+    m = min(grid_points(n, problem.workspace, box), max_grid)
+    inside = lower_bound(problem, None, m, iterations, box=box)
+    leave = leave_bound(problem, box)
+    value = min(inside.value, leave)
+    return FreeLowerBound(value, inside.ratio_min if inside.value <= leave else None, m, iterations,
+                          inside.seconds, box, inside.value, leave)

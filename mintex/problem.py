@@ -1,10 +1,11 @@
 """The common problem spec: a frozen, typed value every solver and the evaluator share.
 
-A :class:`Problem` (workspace box, constant speed v, running-cost constant lam, a threat :class:`Field`
-of Gaussian radial basis functions, start and goal) is built from and written to a JSON object in
-exactly one form (README, "File format"; files, text and field presets: :mod:`mintex.loader`).  A
-malformed value, or one past :data:`MAX_MAGNITUDE` or :data:`MAX_PEAKS`, raises :class:`ProblemError`
-naming the key (``field.rbf[2].Lambda``); the checks: docs/benchmark.md (Invalid problem files).
+A :class:`Problem` (workspace box and whether it constrains the paths, constant speed v,
+running-cost constant lam, a threat :class:`Field` of Gaussian radial basis functions, start and
+goal) is built from and written to a JSON object in exactly one form (README, "File format"; files,
+text and field presets: :mod:`mintex.loader`). A malformed value, or one past :data:`MAX_MAGNITUDE`
+or :data:`MAX_PEAKS`, raises :class:`ProblemError` naming the key (``field.rbf[2].Lambda``); the
+checks: docs/benchmark.md (Invalid problem files).
 
     >>> from mintex.loader import load_problem
     >>> prob = load_problem("problem.json")
@@ -33,6 +34,12 @@ MAX_MAGNITUDE = 1e100
 # Most peaks in a field. Measured on the paper problem (one solve, 2 busy cores): 100 peaks take
 # collocation 32 s / 0.55 GB and reference 82 s / 1.8 GB; 1000 peaks take collocation over 300 s / 4.5 GB.
 MAX_PEAKS = 100
+
+
+# Without the box constraint, solvers that need a bounded domain (grids, graph seeds) use the
+# workspace grown by this fraction of its longer side on every side (7.5 m on the paper's 30 m box:
+# the measured unconstrained optima of the paper's pairs leave the box by at most 3 m).
+DOMAIN_MARGIN = 0.25
 
 
 class ProblemError(ValueError):
@@ -196,8 +203,13 @@ class Problem:
     field: Field
     start: tuple[float, float]
     goal: tuple[float, float]
+    # True: the workspace box is a state constraint (paths must stay in it). False: the paper's
+    # formulation, no state constraint; the box only frames where pairs are drawn and figures are drawn.
+    box_constraint: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.box_constraint, bool):
+            raise ProblemError(f"box_constraint = {_fmt(self.box_constraint)}: expected true or false")
         if self.lam + self.field.lower_bound() <= 0:
             raise ProblemError(
                 f"lam = {self.lam}: lam + (lower bound of the field) must be > 0, "
@@ -254,9 +266,18 @@ class Problem:
         return dataclasses.replace(self, start=tuple(float(v) for v in start),
                                    goal=tuple(float(v) for v in goal))
 
+    def with_box_constraint(self, box_constraint: bool) -> Problem:
+        """The same problem with the workspace a state constraint (True) or only the pairs' region (False)."""
+        return dataclasses.replace(self, box_constraint=box_constraint)
+
     def to_json(self) -> dict:
-        return {"workspace": [list(w) for w in self.workspace], "speed": self.speed, "lam": self.lam,
-                "field": self.field.to_json(), "start": list(self.start), "goal": list(self.goal)}
+        """The problem's JSON object; ``box_constraint`` appears only when false (the default, true,
+        is left out so that files and stored runs of the constrained problem read as before)."""
+        obj = {"workspace": [list(w) for w in self.workspace], "speed": self.speed, "lam": self.lam,
+               "field": self.field.to_json(), "start": list(self.start), "goal": list(self.goal)}
+        if not self.box_constraint:
+            obj["box_constraint"] = False
+        return obj
 
     def dumps(self) -> str:
         return json.dumps(self.to_json(), indent=1)
@@ -264,13 +285,38 @@ class Problem:
     @staticmethod
     def from_json(obj: Any) -> Problem:
         """The problem of a JSON object whose field is an object (:mod:`mintex.loader` resolves presets)."""
-        _keys(obj, "", {"workspace", "speed", "lam", "field", "start", "goal"})
+        _keys(obj, "", {"workspace", "speed", "lam", "field", "start", "goal"}, {"box_constraint"})
         workspace = parse_workspace(obj["workspace"])
         speed = _number(obj["speed"], "speed", positive=True)
         lam = _number(obj["lam"], "lam", nonneg=True)
         field = Field.from_json(obj["field"], "field")
+        box = obj.get("box_constraint", True)
+        if not isinstance(box, bool):
+            raise ProblemError(f"box_constraint = {_fmt(box)}: expected true or false")
         return Problem(workspace, speed, lam, field, _vector(obj["start"], "start"),
-                       _vector(obj["goal"], "goal"))
+                       _vector(obj["goal"], "goal"), box)
+
+
+def grown(box, margin: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The box ((a, b), (c, d)) grown by ``margin`` on every side."""
+    (a, b), (c, d) = box
+    return ((a - margin, b + margin), (c - margin, d + margin))
+
+
+def solve_domain(problem: Problem, margin: float = DOMAIN_MARGIN):
+    """Where a solver that needs a bounded domain searches: the workspace itself when it constrains the
+    problem, else the workspace grown by ``margin`` times its longer side on every side."""
+    if problem.box_constraint:
+        return problem.workspace
+    (a, b), (c, d) = problem.workspace
+    return grown(problem.workspace, margin * max(b - a, d - c))
+
+
+def grid_points(n: int, workspace, box) -> int:
+    """The node count on ``box`` of a grid with n nodes across ``workspace``'s longer side (the same spacing)."""
+    (a, b), (c, d) = workspace
+    (e, f), (g, h) = box
+    return n if box == workspace else int(round((n - 1) * max(f - e, h - g) / max(b - a, d - c))) + 1
 
 
 def parse_workspace(ws: Any, key: str = "workspace") -> tuple[tuple[float, float], tuple[float, float]]:

@@ -4,8 +4,10 @@
 
 Writes ``reports/NAME/`` (or DIR): ``results.csv``, the paper's tables (loss weights; L1-L9 and delta
 per solver beside the published values, and their ``_interior`` versions), ``table_solvers``, the
-figures (per-trial panels, paths, the multi-path figure, box plots), with ``checkpoints.jsonl`` the
-accuracy-against-time table and figure (:mod:`mintex.work_precision`), and ``index.md``.
+figures (per-trial panels, paths, the multi-path figure, box plots), success at every tolerance
+(``table_success_vs_tolerance``, ``fig_success_vs_tolerance``: :mod:`mintex.success`), with
+``checkpoints.jsonl`` the accuracy-against-time table and figure (:mod:`mintex.work_precision`), and
+``index.md``.  Captions name the problem: box-constrained, or the paper's (no box constraint).
 
 See docs/benchmark.md (``python -m mintex.report``).
 """
@@ -19,8 +21,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mintex import profiles, work_precision
+from mintex import profiles, success, work_precision
 from mintex.cli import ArgumentParser, UsageError, run_main
+from mintex.evaluate import miss_tolerance
 from mintex.residuals import LOSS_NAMES
 from mintex.runstore import RunStore, file_label
 from mintex.solvers import attribute
@@ -140,8 +143,11 @@ def make_figures(store: RunStore, rows: list[dict], solvers: list[str], out: Pat
             break
     deltas = {s: [r["delta"] for r in rows if r["solver"] == s and r["status"] == "ok"] for s in solvers}
     name = figures.boxplots(deltas, out / "fig_box_delta", r"$\delta$ = (J - J_best) / J_best",
-                            "cost gap to the best feasible solver per trial (ok rows)")[0]
-    made.append((name, "Box plot per solver of delta, the relative cost gap to the trial's best feasible cost."))
+                            "cost gap to the best feasible solver per trial (ok rows)",
+                            symlog=work_precision.DELTA_FLOOR)[0]
+    made.append((name, "Box plot per solver of delta, the relative cost gap to the trial's best feasible cost "
+                       f"(symlog axis, linear within +-{work_precision.DELTA_FLOOR:g}; dashed line: delta = 0, "
+                       "the trial's best)."))
     walls = {s: [r["wall_time_s"] for r in rows if r["solver"] == s and r["status"] == "ok"] for s in solvers}
     name = figures.boxplots(walls, out / "fig_box_wall", "wall time per solve [s]",
                             "solve wall time (ok rows; build excluded)", log=True)[0]
@@ -149,10 +155,24 @@ def make_figures(store: RunStore, rows: list[dict], solvers: list[str], out: Pat
     name = profiles.profile_figure(rows, solvers, out / "fig_performance_profile")[0]
     made.append((name, "Dolan-More performance profiles over pairs x repeats: CPU time (solved = feasible with "
                        f"delta <= {profiles.SOLVED_DELTA:g}) and cost ratio 1 + delta; failures are unsolved."))
+    box, tol = run_box_constraint(store), run_tolerance(store, rows)
+    name = success.figure(rows, solvers, box, out / "fig_success_vs_tolerance", tol)[0]
+    made.append((name, success.figure_note(box, tol)))
     if store.checkpoints_path.exists():
         name = work_precision.figure(rows, store.checkpoints(), solvers, out / "fig_work_precision")[0]
         made.append((name, work_precision.FIGURE_NOTE))
     return made
+
+
+def run_box_constraint(store: RunStore) -> bool:
+    """Whether the run's workspace box constrains the paths, read from its stored problem JSON
+    (``box_constraint``; absent, as in runs written before the key existed: true)."""
+    return success.box_constrained(store.read_json("problem.json"))
+
+
+def run_tolerance(store: RunStore, rows: list[dict]) -> float:
+    """The run's miss tolerance [m]: the rows' ``miss_tol`` (else the workspace's default)."""
+    return success.default_tolerance(rows, miss_tolerance(store.problem().workspace))
 
 
 # ---------------------------------------------------------------------------------------
@@ -198,12 +218,13 @@ def make_report(run, out=None, figures: bool = True) -> Path:
                                                      for m in (r"$\mu$", r"$\sigma$")]
     tables.append((write_table(out, stem, res, to_latex(
         res, f"Unweighted $\\mathcal{{L}}_1$--$\\mathcal{{L}}_9$ ($\\times 10^{{-3}}$) and $\\delta$ "
-             f"(paper definition) over each solver's ok rows, {kind.replace('_', '-')} field, beside the "
-             f"paper's {label}.", f"tab:{stem}", scale_rows=set(LOSS_NAMES), scale=1e3, headers=heads)),
+             f"(paper definition) over each solver's ok rows, {kind.replace('_', '-')} field "
+             f"{success.mode_suffix(problem.box_constraint)}, beside the paper's {label}.", f"tab:{stem}",
+        scale_rows=set(LOSS_NAMES), scale=1e3, headers=heads)),
         f"Mean and sigma of the unweighted L1-L9 and of delta (paper definition: right-Riemann cost vs "
         f"the first of {', '.join(config.get('paper_baselines') or ['-'])} that solved the trial) per solver "
         f"over its ok rows, beside the paper's {label} (CSV in plain units; LaTeX losses x 1e-3).", res))
-    inner = set(interior_trials(store, rows))
+    inner = set(interior_trials(store, rows)) if problem.box_constraint else set()  # no walls without the box
     if inner and len(inner) < len({r["trial"] for r in rows}):
         ires = residual_table([r for r in rows if r["trial"] in inner], solvers, kind)
         tables.append((write_table(out, f"{stem}_interior", ires, to_latex(
@@ -216,9 +237,11 @@ def make_report(run, out=None, figures: bool = True) -> Path:
             "rides a wall of the workspace, where the unconstrained co-state equations (L5, L6) do not hold "
             "for any correct solver, so their residuals say nothing about a solver's accuracy.", ires))
     comp = solver_table(rows, solvers, float(config.get("timeout") or 300.0))
-    tables.append((write_table(out, "table_solvers", comp, to_latex(
-        comp, f"Solver comparison on {len({r['trial'] for r in rows})} trials ({kind.replace('_', '-')} field).",
-        "tab:solvers")),
+    skips = "; ".join(f"{s} {note}" for s, note in zip(comp["solver"], comp["note"]) if note)
+    tables.append((write_table(out, "table_solvers", comp, to_latex(  # the LaTeX table: skips in the caption
+        comp.drop(columns=["note"]),
+        f"Solver comparison on {len({r['trial'] for r in rows})} trials ({kind.replace('_', '-')} field)."
+        + (f" Not failures: {tex_escape(skips)}." if skips else ""), "tab:solvers")),
         "Per solver: success rate (ok and feasible), timeouts, median/p90 solve wall time, median "
         "solve CPU time (the solver's own, less sensitive to machine load; -- where a row has none), delta "
         "mean/median/max, terminal miss, build/training time, break-even queries for conditioned solvers; "
@@ -227,7 +250,8 @@ def make_report(run, out=None, figures: bool = True) -> Path:
         f"cpu_sgm_s, the shifted geometric mean of CPU seconds (shift {profiles.SGM_SHIFT:g} s, unsolved "
         "counted at the timeout); with --repeats, trials counts pairs x repeats, repeats the solves per pair "
         "(1 for a deterministic solver) and delta_spread_median the median over pairs of the max - min "
-        "delta across its seeds.", comp))
+        "delta across its seeds; note: rows skipped and why (skipped K/N: the solver's reason, e.g. static "
+        "fields only; a skipped row is not a failure).", comp))
     seeds = seed_table(rows, solvers)
     if len(seeds):
         tables.append((write_table(out, "table_seeds", seeds, to_latex(
@@ -237,6 +261,12 @@ def make_report(run, out=None, figures: bool = True) -> Path:
             "repeat over all pairs, failures and timeouts counted); smallest and largest per-repeat median "
             "delta of the successes; median over pairs of the max - min delta among the successful seeds; "
             "median over pairs of the CPU seconds' coefficient of variation across seeds.", seeds))
+    box = run_box_constraint(store)
+    suc = success.table(rows, solvers, box)
+    tables.append((write_table(out, "table_success_vs_tolerance", suc, to_latex(
+        suc, f"Fraction of each solver's attempted pairs solved at every tolerance {success.mode_suffix(box)}: "
+             "replayed miss, own end point (the paper's criterion), delta.", "tab:success-vs-tolerance")),
+        success.table_note(box), suc))
     if store.checkpoints_path.exists():  # accuracy against time (mintex.work_precision)
         ttd = work_precision.table(rows, store.checkpoints(), solvers)
         tables.append((write_table(out, "table_time_to_delta", ttd, to_latex(
@@ -256,6 +286,7 @@ def write_index(out: Path, store: RunStore, config: dict, rows, tables, figs) ->
              f"{len({r['trial'] for r in rows})}, preset: `{config['preset']}`, seed: {config['seed']}, "
              f"min separation: {config['min_separation']} m" + (f", goal fixed at {config['goal']}"
                                                                 if config.get("goal") else ""),
+             f"- problem: {success.mode_suffix(run_box_constraint(store))[1:-1]}",
              f"- solvers: {', '.join(config['solvers'])}; timeout {config['timeout']} s per solve",
              f"- machine: {mach.get('cpu_model', mach.get('processor', '?'))}, {mach.get('cpu_count', '?')} "
              f"CPUs, GPU: {mach.get('gpu', 'none')}"

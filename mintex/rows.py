@@ -171,3 +171,18 @@ def add_deltas(rows: list[dict], baselines=()) -> list[dict]:
 def strip_timings(row: dict) -> dict:
     """The row without the keys that depend on machine load (for run-to-run comparison)."""
     return {k: v for k, v in row.items() if k not in TIMING_KEYS}
+
+
+def skip_reason(row: dict) -> str:
+    """Why a skipped row was skipped: its message without the ``skipped: `` prefix."""
+    msg = str(row.get("message") or "").strip()
+    return (msg[len("skipped:"):].strip() if msg.startswith("skipped:") else msg) or "no reason given"
+
+
+def skip_note(rows: list[dict]) -> str:
+    """``""`` when none of one solver's rows was skipped, else ``skipped K/N: <reason>[; <reason>]``."""
+    skipped = [r for r in rows if r.get("skipped")]
+    if not skipped:
+        return ""
+    reasons = list(dict.fromkeys(skip_reason(r) for r in skipped))
+    return f"skipped {len(skipped)}/{len(rows)}: " + "; ".join(reasons)

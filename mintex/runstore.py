@@ -4,16 +4,19 @@
 ``environment.json``, ``solvers.json``, the journal ``pending.jsonl``, ``results.jsonl``,
 ``checkpoints.jsonl`` and ``trajectories/``), every file written atomically or appended in whole
 lines followed by ``fsync``; :meth:`RunStore.load` repairs what a crash can leave, so a resumed run
-neither duplicates nor loses rows.  This module only reads and writes; the rows are built by
+neither duplicates nor loses rows.  One process writes a folder at a time (:meth:`RunStore.lock`,
+:class:`RunLock`); reading needs no lock.  This module only reads and writes; the rows are built by
 :mod:`mintex.rows`.
 
-See docs/benchmark.md (The run folder, Crash safety).
+See docs/benchmark.md (The run folder, Crash safety, One writer per run folder).
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +26,7 @@ from mintex.io import atomic_write_json, atomic_write_text
 from mintex.rows import ROW_KEYS, TIMING_KEYS, add_deltas, clean, strip_timings  # noqa: F401
 
 CHECKPOINTS_FIELD = "checkpoints"  # a journal row's checkpoint records (never in results.jsonl)
+LOCK_NAME = ".lock"  # the writer's lock file in the run folder (its pid as text while it holds it)
 
 
 def file_label(label: str) -> str:
@@ -107,6 +111,11 @@ class RunStore:
 
     def exists(self) -> bool:
         return (self.path / "config.json").exists()
+
+    def lock(self) -> RunLock:
+        """Take the folder's writer lock (:class:`RunLock`; the folder is created) or raise
+        :class:`RunFolderBusy` naming the holder's pid.  Readers need no lock."""
+        return RunLock(self.path).acquire()
 
     # -- metadata ----------------------------------------------------------------------
     def write_json(self, name: str, obj) -> None:
@@ -232,3 +241,115 @@ class RunStore:
             return None
         with np.load(path) as z:
             return Trajectory(z["t"], z["x"], z["psi"], z["p"] if "p" in z.files else None)
+
+
+# ---------------------------------------------------------------------------------------
+# One writer per run folder
+# ---------------------------------------------------------------------------------------
+class RunFolderBusy(Exception):
+    """Another process holds the run folder's lock."""
+
+    def __init__(self, path: Path, pid: int | None):
+        self.path, self.pid = Path(path), pid
+        who = f"pid {pid}" if pid else "a process whose pid is not written yet"
+        super().__init__(f"{self.path}: in use by another writer ({who}); wait for it to end or stop it")
+
+
+_HELD: dict[int, int] = {}  # lock file descriptor -> pid of the process that took the lock
+
+
+def _close_held_in_child() -> None:
+    """A forked child closes its copies of the parent's lock descriptors: flock locks belong to the
+    open file, so a child holding a copy would keep the folder locked after the runner died."""
+    for fd in list(_HELD):
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    _HELD.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_close_held_in_child)
+
+
+def _read_pid(fd: int) -> int | None:
+    try:
+        text = os.pread(fd, 64, 0).decode(errors="replace").strip()
+    except OSError:
+        return None
+    return int(text) if text.isdigit() else None
+
+
+class RunLock:
+    """An exclusive, non-blocking ``fcntl.flock`` on ``<folder>/.lock``, which holds the holder's pid.
+
+    The kernel releases it when the holder exits, however it exits (SIGKILL included), so a later
+    ``--resume`` takes it over; the lock file left behind is reused.  The descriptor is close-on-exec
+    (no solver, pool or Dask process started by exec holds it) and a forked child closes its copy
+    (``os.register_at_fork``); :meth:`release` does nothing in a process other than the one that took
+    the lock.  A clean :meth:`release` removes the file."""
+
+    def __init__(self, folder):
+        self.folder = Path(folder)
+        self.path = self.folder / LOCK_NAME
+        self.fd: int | None = None
+        self.pid: int | None = None
+
+    def acquire(self) -> RunLock:
+        """Take the lock (creating the folder) or raise :class:`RunFolderBusy`; writes nothing else."""
+        import fcntl
+
+        self.folder.mkdir(parents=True, exist_ok=True)
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as exc:
+                if exc.errno not in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EACCES):
+                    os.close(fd)
+                    raise
+                pid = _read_pid(fd)
+                for _ in range(10):  # a holder that has just taken it writes its pid next
+                    if pid is not None:
+                        break
+                    time.sleep(0.02)
+                    pid = _read_pid(fd)
+                os.close(fd)
+                raise RunFolderBusy(self.folder, pid) from None
+            try:  # a holder releasing the lock removes the file: then this one is stale, open it again
+                same = os.path.samestat(os.fstat(fd), os.stat(self.path))
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self.fd, self.pid = fd, os.getpid()
+        _HELD[fd] = self.pid
+        return self
+
+    def release(self) -> None:
+        """Remove the lock file and drop the lock (only in the process that took it)."""
+        fd, self.fd = self.fd, None
+        if fd is None or self.pid != os.getpid() or _HELD.get(fd) != self.pid:
+            return  # not held, or a forked child: the parent's lock is not ours to drop
+        import fcntl
+
+        del _HELD[fd]
+        try:
+            if os.path.samestat(os.fstat(fd), os.stat(self.path)):
+                os.unlink(self.path)
+        except OSError:
+            pass
+        try:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+        finally:
+            os.close(fd)
+
+    def __enter__(self) -> RunLock:
+        return self if self.fd is not None else self.acquire()
+
+    def __exit__(self, *exc) -> None:
+        self.release()

@@ -120,7 +120,8 @@ def rescaled(problem: Problem, length: float, time: float = 1.0, rate: float = 1
                       _matrix(np.asarray(r.Lambda) / (length * length))) for r in f.rbf)
     field = Field(f.kind, peaks, f.base * rate, f.scale * rate * (time if tv else 1.0))
     return Problem(tuple(_times(w, length) for w in problem.workspace), problem.speed * length / time,
-                   problem.lam * rate, field, _times(problem.start, length), _times(problem.goal, length))
+                   problem.lam * rate, field, _times(problem.start, length), _times(problem.goal, length),
+                   problem.box_constraint)
 
 
 def rotated(problem: Problem, quarter_turns: int) -> Problem:
@@ -183,7 +184,7 @@ def _linear_map(problem: Problem, point, matrix: np.ndarray, box) -> Problem:
     peaks = tuple(RBF(r.a0, point(r.center), _matrix(matrix @ np.asarray(r.Lambda) @ matrix.T))
                   for r in f.rbf)
     return Problem(box(problem.workspace), problem.speed, problem.lam, dataclasses.replace(f, rbf=peaks),
-                   point(problem.start), point(problem.goal))
+                   point(problem.start), point(problem.goal), problem.box_constraint)
 
 
 def _times(pair, k: float) -> tuple[float, float]:

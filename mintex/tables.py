@@ -15,6 +15,7 @@ from mintex.evaluate import miss_tolerance, wall_clearance
 from mintex.presets import paper_results
 from mintex.profiles import finite
 from mintex.residuals import LOSS_NAMES
+from mintex.rows import skip_note
 from mintex.runstore import RunStore
 from mintex.solvers import attribute
 
@@ -127,6 +128,8 @@ def solver_table(rows: list[dict], solvers: list[str], timeout: float = 300.0) -
         })
     df = pd.DataFrame(out)
     df["break_even_queries"], df["break_even_vs"] = float("nan"), None
+    # skipped rows are no failures: "skipped K/N: <reason>" (the rows' messages), empty otherwise
+    df["note"] = [skip_note([r for r in rows if r["solver"] == s]) for s in solvers]
     by = {r["solver"]: r for r in out}
     for i, s in enumerate(solvers):
         if not attribute(s, "conditioned", False):

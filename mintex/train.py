@@ -30,6 +30,9 @@ def build_parser() -> ArgumentParser:
     ap.add_argument("--solver", required=True, choices=tuple(CLASSES), help="which conditioned solver")
     ap.add_argument("--field", required=True, help="field preset name, problem JSON file or field JSON file")
     ap.add_argument("--goal", nargs=2, type=float, metavar=("X", "Y"), help="goal of an -x0 model")
+    ap.add_argument("--box-constraint", choices=("true", "false"), default=None,
+                    help="false: train for the paper's formulation, no state constraint (default: the "
+                         "problem file's box_constraint, true for presets)")
     ap.add_argument("--out", required=True, help="checkpoint file to write")
     ap.add_argument("--preset", default="fast", choices=presets,
                     help="training preset (default fast; line: pinn-* only)")
@@ -37,7 +40,11 @@ def build_parser() -> ArgumentParser:
     ap.add_argument("--epochs", type=int, help="Adam steps of the PMP stage (pinn-*) or of the supervised fit "
                                                "(nn-*) (default: the preset's)")
     ap.add_argument("--option", action="append", metavar="KEY=VALUE", help="config override")
-    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    bar = ap.add_mutually_exclusive_group()
+    bar.add_argument("--progress", action="store_true",
+                     help="draw the progress bar even when stderr is not a terminal")
+    bar.add_argument("--quiet", action="store_true",
+                     help="no progress bar (default: a bar only when stderr is a terminal)")
     return ap
 
 
@@ -66,6 +73,8 @@ def main(argv=None) -> int:
     if args.seed is not None:
         options["seed"] = args.seed
     problem = base_problem(args.field, args.goal)
+    if args.box_constraint is not None:
+        problem = problem.with_box_constraint(args.box_constraint == "true")
 
     from mintex import solvers
     from mintex.pinn.conditioned_model import save_checkpoint
@@ -95,7 +104,8 @@ def main(argv=None) -> int:
         from tqdm import tqdm
 
         total = (cfg.warm_epochs if "fmm" in cfg.stages else 0) + getattr(cfg, "epochs", 0)
-        bar = tqdm(total=total, desc=f"train {args.solver}", unit="step", file=sys.stderr)
+        bar = tqdm(total=total, desc=f"train {args.solver}", unit="step", file=sys.stderr,
+                   disable=False if args.progress else None)  # None: a bar only on a terminal
 
         def progress(step, log):
             bar.n = step + 1

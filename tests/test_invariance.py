@@ -327,3 +327,19 @@ def test_pairs_and_message_follow_the_units():
     out = Scale(1024.0, 1.0, 1.0).to_physical(SolverOutput("ok", "J = 5.9", None))
     assert out.message.startswith("[numbers below in solver units: x1024 m") and out.message.endswith("J = 5.9")
     assert Scale().to_physical(SolverOutput("ok", "J = 5.9", None)).message == "J = 5.9"
+
+
+# Without the box constraint (the paper's formulation): the default paper pair's optimum leaves the box by
+# 2.9 m, so these check the unconstrained solves (grown search domains, no wall arcs) are invariant too.
+FREE_CASES = [Symmetry(1e2, turns=1, reverse=True), Symmetry(1e-2, turns=2, mirror=True)]
+FREE_SOLVERS = [("collocation", ()), ("shooting-scipy", ()), ("reference", REFERENCE_SMALL)]
+
+
+@pytest.mark.parametrize("transform", FREE_CASES, ids=str)
+@pytest.mark.parametrize("name, options", FREE_SOLVERS, ids=lambda v: v if isinstance(v, str) else "")
+def test_unconstrained_static(name, options, transform):
+    check_invariant(name, PAPER.with_box_constraint(False), transform, options)
+
+
+def test_unconstrained_collocation_time_varying():
+    check_invariant("collocation", PAPER_TV.with_box_constraint(False), Symmetry(1e2, turns=3, mirror=True))

@@ -67,6 +67,10 @@ MALFORMED = {
                            .encode(), "field: the threat"),
     "overflowing-crossing-time": (EXAMPLE_TEXT.replace('"speed": 10.0', '"speed": 1e-99').encode(),
                                   "speed = 1e-99: the time to cross the workspace"),
+    "box-constraint-string": (EXAMPLE_TEXT.replace('"lam": 0.0', '"lam": 0.0, "box_constraint": "no"').encode(),
+                              'box_constraint = "no": expected true or false'),
+    "box-constraint-number": (EXAMPLE_TEXT.replace('"lam": 0.0', '"lam": 0.0, "box_constraint": 0').encode(),
+                              "box_constraint = 0: expected true or false"),
     "thousands-of-peaks": (_peaks(3000), f"field.rbf: 3000 peaks; at most {MAX_PEAKS} are supported"),
     "over-1-MiB": (EXAMPLE_TEXT.encode() + b" " * MAX_FILE_BYTES, f"larger than {MAX_FILE_BYTES // 1024} KiB"),
 }

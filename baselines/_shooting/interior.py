@@ -60,8 +60,9 @@ class Interior:
 
 
 def in_workspace(problem: Problem, x) -> bool:
-    """The path x (n, 2) stays in the workspace box, up to 1e-6 m."""
-    return wall_clearance(problem.workspace, x) >= -1e-6
+    """The path x (n, 2) keeps to the problem's state constraint: it stays in the workspace box, up to
+    1e-6 m, where the box constrains the problem (always true without the box constraint)."""
+    return not problem.box_constraint or wall_clearance(problem.workspace, x) >= -1e-6
 
 
 def interior_extremal(method: ShootingMethod, problem: Problem, o: ShootingOptions, record=None) -> Interior:

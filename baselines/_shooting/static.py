@@ -26,20 +26,24 @@ if TYPE_CHECKING:
 
 
 class GraphSeed:
-    """A cheap global guess of the optimal path: Dijkstra on a 16-connected grid of the
-    workspace (edge weight = length x (lam + c at the edge midpoint) / v), built once
-    per field.  Its initial direction centres a dense local heading fan, which finds
-    the extremals that thread narrow gaps between peaks: there the endpoint is so
-    sensitive to psi0 (~1e3 m/rad on the paper field) that a uniform sweep of the
-    whole circle steps right over them.  Its path also seeds the multiple shooting, and its
-    cost bounds the wall-arc search."""
+    """A cheap global guess of the optimal path: Dijkstra on a 16-connected grid of the workspace (of
+    :func:`mintex.problem.solve_domain` without the box constraint; edge weight = length x (lam + c
+    at the edge midpoint) / v), built once per field. Its initial direction centres a dense local
+    heading fan, which finds the extremals that thread narrow gaps between peaks: there the endpoint
+    is so sensitive to psi0 (~1e3 m/rad on the paper field) that a uniform sweep of the whole circle
+    steps right over them. Its path also seeds the multiple shooting, and its cost bounds the
+    wall-arc search."""
 
     OFFSETS = [(1, 0), (0, 1), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1)]
 
     def __init__(self, problem: Problem, n: int = 81):
         from scipy.sparse import coo_matrix
 
-        (a, b), (c, d) = problem.workspace
+        from mintex.problem import grid_points, solve_domain
+
+        box = solve_domain(problem)  # the workspace, or a larger domain without the box constraint
+        n = grid_points(n, problem.workspace, box)
+        (a, b), (c, d) = box
         self.n, self.problem = n, problem
         self.g1, self.g2 = np.linspace(a, b, n), np.linspace(c, d, n)
         self.h = min(self.g1[1] - self.g1[0], self.g2[1] - self.g2[0])

@@ -20,7 +20,7 @@ from typing import ClassVar
 import numpy as np
 
 from mintex.options import OptionError, check_at_least, check_choice
-from mintex.pinn.conditioned_model import PROBLEM_KEYS, answer, load_checkpoint, save_checkpoint
+from mintex.pinn.conditioned_model import answer, differing_key, load_checkpoint, save_checkpoint
 from mintex.pinn.conditioned_train import train_model
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
@@ -48,7 +48,7 @@ class ConditionedConfig:
     dtype: str = "float32"  # float64 doubles the training time for no visible gain
     n_out: int = 101  # points per answered trajectory (the evaluator splines them)
     retime: bool = True  # re-time answers by arc length (exact kinematics)
-    clip: bool = True  # project answered paths into the workspace box (before re-timing)
+    clip: bool = True  # project answered paths into the workspace box (before re-timing; box-constrained only)
     candidates: int = 16  # > 0: also answer from this many starts on a circle around each start,
     candidate_radius: float = 0.0  # re-anchor them to the start and keep the cheapest (cut loci); metres,
     #                                0 = per solver: 1 (-x0), 3 (-pair) - the measured best of each
@@ -184,10 +184,9 @@ class _Conditioned(Solver):
         return answer(model, self.problem, starts, goals, self.cfg)
 
     def solve(self, problem: Problem) -> SolverOutput:
-        mine, theirs = self.problem.to_json(), problem.to_json()
-        for key in PROBLEM_KEYS:
-            if mine[key] != theirs[key]:
-                return SolverOutput.failed(f"{self.name} was built for another {key}; build it for this problem")
+        key = differing_key(self.problem.to_json(), problem.to_json())
+        if key is not None:
+            return SolverOutput.failed(f"{self.name} was built for another {key}; build it for this problem")
         try:
             model, info, trained_now = self.model_for(problem.goal)
             t0 = time.perf_counter()

@@ -25,7 +25,17 @@ from mintex.problem import Problem
 from mintex.trajectory import Trajectory
 
 CHECKPOINT_FORMAT = "mintex.conditioned/1"
-PROBLEM_KEYS = ("field", "workspace", "speed", "lam")  # what a checkpoint must match
+PROBLEM_KEYS = ("field", "workspace", "speed", "lam", "box_constraint")  # what a checkpoint must match
+
+
+def differing_key(mine: dict, theirs: dict) -> str | None:
+    """The first of PROBLEM_KEYS in which two problem JSON objects differ (an absent box_constraint
+    is true), or None."""
+    for key in PROBLEM_KEYS:
+        default = True if key == "box_constraint" else None
+        if mine.get(key, default) != theirs.get(key, default):
+            return key
+    return None
 
 
 def build_model(kind: str, cfg, problem: Problem):
@@ -184,6 +194,7 @@ def answer(model, problem: Problem, starts, goals, cfg) -> list[Trajectory]:
     goals = np.array(goals, float).reshape(-1, 2)
     n, m = starts.shape[0], cfg.n_out
     (a, b), (c, d) = problem.workspace
+    clip = cfg.clip and problem.box_constraint  # without the box constraint paths may leave the box
 
     def forward(x0_np, xf_np, tau_np):  # -> x (B, M, 2), p correction (B, M, 2), tf (B, 1)
         x0 = torch.as_tensor(x0_np, dtype=par.dtype, device=par.device)
@@ -198,7 +209,7 @@ def answer(model, problem: Problem, starts, goals, cfg) -> list[Trajectory]:
     def anchored(x, from_starts, tau_np):  # candidate paths moved to start at their query's start
         x = x + (1.0 - tau_np)[None, :, None] * (np.tile(starts, (len(x) // n, 1)) - from_starts)[:, None, :]
         x[:, -1] = np.tile(goals, (len(x) // n, 1))
-        return np.clip(x, [a, c], [b, d]) if cfg.clip else x
+        return np.clip(x, [a, c], [b, d]) if clip else x
 
     tau1 = np.linspace(0.0, 1.0, m)
     src = starts
@@ -221,7 +232,7 @@ def answer(model, problem: Problem, starts, goals, cfg) -> list[Trajectory]:
     if k > 0:
         x = anchored(x, src, tau1)
     x[:, 0], x[:, -1] = starts, goals
-    if cfg.clip:  # the network may overshoot the box near its edges; the problem's paths stay inside
+    if clip:  # the network may overshoot the box near its edges; the problem's paths stay inside
         x = np.clip(x, [a, c], [b, d])
     dx = np.gradient(x, tau1, axis=1, edge_order=2)  # (n, m, 2)
     psi = np.unwrap(np.arctan2(dx[..., 1], dx[..., 0]), axis=-1)
@@ -265,11 +276,10 @@ def load_checkpoint(path, solver_name: str, kind: str, make_config, problem: Pro
         raise ValueError(f"checkpoint {path}: not a {CHECKPOINT_FORMAT} checkpoint")
     if ck["solver"] != solver_name:
         raise ValueError(f"checkpoint {path}: trained for {ck['solver']}, not {solver_name}")
-    mine = problem.to_json()
-    for key in PROBLEM_KEYS:
-        if ck["problem"][key] != mine[key]:
-            raise ValueError(f"checkpoint {path}: trained for another {key} than this problem's "
-                             f"(retrain with python -m mintex.train)")
+    key = differing_key(ck["problem"], problem.to_json())
+    if key is not None:
+        raise ValueError(f"checkpoint {path}: trained for another {key} than this problem's "
+                         f"(retrain with python -m mintex.train)")
     try:
         cfg = make_config(ck["config"])
     except (TypeError, ValueError) as exc:

@@ -52,11 +52,13 @@ def fmm_paths(problem: Problem, starts, goal, n_tau: int, grid: int = 201) -> np
     time-varying field frozen at its time average 0.75 a0) and follows -grad T from every
     start at once.  Fast marching is global, so the paths lie near the globally optimal ones."""
     from mintex import eikonal
+    from mintex.problem import grid_points, solve_domain
 
-    tt = eikonal.travel_time(problem, grid, goal=goal)
-    (a, b), (c, d) = problem.workspace
+    box = solve_domain(problem)  # the workspace, or a larger domain without the box constraint
+    tt = eikonal.travel_time(problem, grid_points(grid, problem.workspace, box), goal=goal, box=box)
+    (a, b), (c, d) = box
     max_steps = int(8 * np.hypot(b - a, d - c) / tt.spacing)  # four diagonals at half-spacing steps
-    return eikonal.resample(eikonal.trace_paths(tt, problem.workspace, starts, goal, max_steps=max_steps), n_tau)
+    return eikonal.resample(eikonal.trace_paths(tt, box, starts, goal, max_steps=max_steps), n_tau)
 
 
 def teacher_paths(kind, problem: Problem, goal, cfg, gen, dtype):

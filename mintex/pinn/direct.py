@@ -36,8 +36,7 @@ from mintex.pinn.common import (
     unwrap,
     write_curve,
 )
-from mintex.pinn.losses import TERM_NAMES, pmp_terms, weighted_sum, workspace_penalty
-from mintex.pmp import box_excursion
+from mintex.pinn.losses import TERM_NAMES, constraint_excursion, pmp_terms, weighted_sum, workspace_penalty
 from mintex.problem import Problem
 from mintex.residuals import desired_hamiltonian
 from mintex.trajectory import CheckpointRecorder, Trajectory
@@ -131,7 +130,7 @@ def _path_stage(problem, cfg, models, tau_all, history, t0):
     it = lbfgs_stage(params, path_loss, cfg.path_iters, history, "path", t0)
     with torch.no_grad():
         J, _, x = paths(tau_all)
-        exc = box_excursion(problem.workspace, x[..., 0], x[..., 1])
+        exc = constraint_excursion(problem, x[..., 0], x[..., 1])
     return J, exc, stack, it
 
 
@@ -216,7 +215,7 @@ def _best_path(problem: Problem, cfg: DirectConfig, tau, history: list, t0: floa
             J_path = float(path_cost(problem, tau[:, 0], *model.position_rate(tau))[0])
     with torch.no_grad():
         xk = model.position(tau)
-        exc_path = float(box_excursion(problem.workspace, xk[:, 0], xk[:, 1]))
+        exc_path = float(constraint_excursion(problem, xk[:, 0], xk[:, 1]))
     info = {"path_cost": J_path, "detour": detour, "path_costs": [float(j) for j in Js],
             "path_excursions": [float(e) for e in exc], "path_excursion": exc_path}
     return model, steps, info

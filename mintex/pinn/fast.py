@@ -37,8 +37,7 @@ from mintex.pinn.common import (
     unwrap,
     write_curve,
 )
-from mintex.pinn.losses import pmp_terms, workspace_penalty
-from mintex.pmp import box_excursion
+from mintex.pinn.losses import constraint_excursion, pmp_terms, workspace_penalty
 from mintex.problem import Problem
 from mintex.trajectory import CheckpointRecorder
 
@@ -201,7 +200,7 @@ def _rank(problem, cfg, cands: Candidates, tau):
     with torch.no_grad():
         x, dx = cands.position_rate(tau)
         J = path_cost(problem, tau[:, 0], x, dx)[0]
-        exc = box_excursion(problem.workspace, x[..., 0], x[..., 1])
+        exc = constraint_excursion(problem, x[..., 0], x[..., 1])
         J = torch.where(torch.isfinite(J), J, torch.full_like(J, math.inf))
         exc = torch.where(torch.isfinite(exc), exc, torch.full_like(exc, math.inf))
         inside = exc <= cfg.workspace_tol

@@ -15,7 +15,7 @@ from __future__ import annotations
 import torch
 
 from mintex import threat
-from mintex.pmp import box_excess, hamiltonian_rate
+from mintex.pmp import box_excess, box_excursion, hamiltonian_rate
 from mintex.presets import paper_results
 from mintex.problem import Problem
 from mintex.residuals import residual_terms
@@ -62,9 +62,19 @@ def weighted_sum(terms: dict[str, torch.Tensor], weights: dict[str, float]) -> t
 
 def workspace_penalty(problem: Problem, x1, x2, margin: float = 0.0):
     """mean over the points of excess_1^2 + excess_2^2 (m^2) outside the box shrunk by ``margin``
-    (:func:`mintex.pmp.box_excess`), reduced over the last axis (..., N) -> (...)."""
+    (:func:`mintex.pmp.box_excess`), reduced over the last axis (..., N) -> (...); 0 without the box
+    constraint (the paper's formulation has no penalty: nothing to keep the path in)."""
     e1, e2 = box_excess(problem.workspace, x1, x2, margin)
+    if not problem.box_constraint:
+        return (e1 * 0.0).sum(-1)
     return (e1 ** 2 + e2 ** 2).mean(-1)
+
+
+def constraint_excursion(problem: Problem, x1, x2):
+    """How far the points leave the box where it constrains the problem: :func:`mintex.pmp.box_excursion`
+    over the last axis (..., N) -> (...), or 0 without the box constraint (torch)."""
+    exc = box_excursion(problem.workspace, x1, x2)
+    return exc if problem.box_constraint else torch.where(torch.isfinite(exc), exc * 0.0, exc)
 
 
 class Annealer:
@@ -85,13 +95,25 @@ class Annealer:
     time-varying fields).  The numerator is the gradient of the reference *as it enters the
     loss* (``w_ref L_ref``).  ``terms`` restricts the annealing to some terms (the paper anneals
     all ten; Wang et al. only the boundary terms); ``weighted`` takes the denominator of the
-    weighted term, mean |grad(lambda_k L_k)|, as Wang et al.'s code does."""
+    weighted term, mean |grad(lambda_k L_k)|, as Wang et al.'s code does.
+
+    ``mode`` is how lambda_k meets Table I: "replace" (above: lambda_k *is* the weight, starting at
+    w_k) or "multiply" (lambda_k starts at 1 and multiplies w_k: loss = w_ref L_ref +
+    sum_k w_k lambda_k L_k, lambda_hat_k = max |grad L_ref| / mean |grad L_k| on the unweighted terms,
+    so the annealing balances the raw gradients and Table I keeps its priorities on top).  ``cap``
+    > 0 bounds every annealed weight by cap times its initial (Table I) weight after each update
+    (lambda_k <= cap in "multiply" mode); 0 = no bound."""
 
     def __init__(self, weights: dict[str, float], alpha: float = 0.9, ref: str = "L1", every: int = 10,
-                 weighted: bool = False, terms=None):
+                 weighted: bool = False, terms=None, mode: str = "replace", cap: float = 0.0):
+        if mode not in ("replace", "multiply"):
+            raise ValueError(f"annealing mode {mode!r}: replace or multiply")
         self.alpha, self.ref, self.every, self.weighted = alpha, ref, every, weighted
+        self.mode, self.cap = mode, cap
         self.terms = tuple(terms) if terms else tuple(weights)  # the annealed terms (default: all)
-        self.weights = dict(weights)
+        self.initial = dict(weights)  # Table I
+        self.weights = dict(weights)  # the weights in the loss
+        self.factors = dict.fromkeys(weights, 1.0)  # "multiply": lambda_k, weights = initial * factors
         self.step = 0
 
     @staticmethod
@@ -105,6 +127,8 @@ class Annealer:
         self.step += 1
         if (self.step - 1) % self.every:
             return self.weights
+        if self.mode == "multiply":
+            return self._update_factors(terms, params)
         gmax = float(self._abs_grads(self.weights[self.ref] * terms[self.ref], params).max())
         for k, w in self.weights.items():
             if k == self.ref or k not in self.terms or not w or not terms[k].requires_grad:
@@ -112,4 +136,19 @@ class Annealer:
             gmean = float(self._abs_grads(w * terms[k] if self.weighted else terms[k], params).mean())
             if gmean > 0:
                 self.weights[k] = self.alpha * w + (1.0 - self.alpha) * gmax / gmean
+                if self.cap > 0:
+                    self.weights[k] = min(self.weights[k], self.cap * self.initial[k])
+        return self.weights
+
+    def _update_factors(self, terms, params) -> dict[str, float]:
+        """The "multiply" update: lambda_k on the unweighted terms, weights = Table I * lambda_k."""
+        gmax = float(self._abs_grads(terms[self.ref], params).max())
+        for k, lam in self.factors.items():
+            if k == self.ref or k not in self.terms or not self.initial[k] or not terms[k].requires_grad:
+                continue
+            gmean = float(self._abs_grads(lam * terms[k] if self.weighted else terms[k], params).mean())
+            if gmean > 0:
+                lam = self.alpha * lam + (1.0 - self.alpha) * gmax / gmean
+                self.factors[k] = min(lam, self.cap) if self.cap > 0 else lam
+                self.weights[k] = self.initial[k] * self.factors[k]
         return self.weights

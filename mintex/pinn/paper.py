@@ -55,11 +55,18 @@ class PaperConfig:
     anneal: bool = True  # the paper's learning-rate annealing of the loss weights (paper: "we also implement")
     anneal_alpha: float = 0.9  # its moving-average factor on the old weight (paper)
     anneal_every: int = 10  # steps between weight updates (ours: Wang et al.'s code)
-    anneal_ref: str = "L1"  # the reference loss (ours: the Hamiltonian, Table I's heaviest term)
+    anneal_ref: str = "L1"  # the reference loss L1..L9 or "heaviest" (Table I's: L1 static, L5 time-varying)
+    # (ours: the Hamiltonian; the paper names no L_ref)
     anneal_weighted: bool = False  # denominator mean|grad(lambda_k L_k)| as in Wang et al.'s code (paper: of L_k)
-    anneal_terms: str = "all"  # the annealed terms: "all" (paper: k = 1..10) or a list, e.g. "L8,L9" (Wang et al.)
-    w_l10: float = 1.0  # initial weight of the cost term L10 (ours: the paper gives none)
-    tol: float = 1e-3  # stop when every weighted-in unweighted L1-L9 is below tol (ours: "a minimum accuracy")
+    anneal_terms: str = "all"  # the annealed terms: "all" (paper: k = 1..10) or a list of names and ranges,
+    # e.g. "L8,L9" (Wang et al.), "L1-L9" (L10 keeps w_l10)
+    anneal_mode: str = "replace"  # lambda_k replaces Table I's w_k (starting there) or "multiply"-ies it
+    # (ours: the paper's loss has lambda_k alone)
+    anneal_cap: float = 0.0  # bound every annealed weight by anneal_cap x its Table I weight; 0 = none (ours)
+    w_l10: float = 1.0  # initial weight of the cost term L10 (ours: the paper gives none); 0 = no L10
+    tf: str = "head"  # tf from a head on x0 ("head", ours), a free "scalar" or the state net's 4th "output"
+    tol: float = 1e-3  # stop when every weighted-in unweighted L1-L9 is below tol (ours: "a minimum accuracy");
+    # 0 = never stop early
     seed: int = 0  # torch seed; CPU runs are reproducible
     device: str = "auto"  # auto = CUDA when present, else CPU
     dtype: str = "float32"  # the paper trained in PyTorch's default float32
@@ -85,6 +92,12 @@ class PaperModel(nn.Module):
         self.state = StateNet(2, cfg.state_width, cfg.state_depth, "sine")
         self.costate = CostateNet(2, cfg.costate_width, cfg.costate_depth, "silu")
         self.z = ((problem.x0[0] - self.center[0]) / self.half, (problem.x0[1] - self.center[1]) / self.half)
+        # tf: "head" (StateNet's head on x0 plus a bias), "scalar" (the bias alone) or "output" (a 4th
+        # output of the state network's last layer, averaged over the points).  The other networks
+        # are drawn first, so their initial weights are the same in all three.
+        if cfg.tf != "head":
+            self.state.tf_head = None
+        self.tf_out = nn.Linear(cfg.state_width, 1) if cfg.tf == "output" else None
 
     def _z(self, tau):
         return torch.tensor(self.z, dtype=tau.dtype, device=tau.device).expand(tau.shape[0], 2)
@@ -95,11 +108,19 @@ class PaperModel(nn.Module):
     def forward(self, tau):
         """tau (N, 1) -> x1, x2, psi, p1, p2 (N,) and tf (scalar)."""
         z = self._z(tau)
-        out, raw = self.state(z, tau)
+        if self.tf_out is not None:
+            h = self.state.body[:-1](torch.cat([z, tau], -1))
+            out, raw = self.state.body[-1](h), None
+            # one tf per trajectory: d/dtau (autograd) must not see its dependence on the points
+            h_tf = self.state.body[:-1](torch.cat([z, tau.detach()], -1)) if tau.requires_grad else h
+            tf = self._tf(self.tf_out(h_tf)[:, 0]).mean()
+        else:
+            out, raw = self.state(z, tau)
+            tf = self._tf(raw[0, 0])
         p = self.costate(z, tau)
         x1 = self.center[0] + self.half * out[:, 0]
         x2 = self.center[1] + self.half * out[:, 1]
-        return x1, x2, out[:, 2], p[:, 0], p[:, 1], self._tf(raw[0, 0])
+        return x1, x2, out[:, 2], p[:, 0], p[:, 1], tf
 
     def rates(self, tau):
         """The outputs and their tau-derivatives by tangents through the layers (one pass):
@@ -108,14 +129,21 @@ class PaperModel(nn.Module):
         inp = torch.cat([z, tau], -1)
         dinp = torch.zeros_like(inp)
         dinp[:, -1] = 1.0
-        out, dout = mlp_tangent(self.state.body, inp, dinp)
+        if self.tf_out is not None:
+            h, dh = mlp_tangent(self.state.body[:-1], inp, dinp)
+            last = self.state.body[-1]
+            out, dout = last(h), dh @ last.weight.T
+            tf = self._tf(self.tf_out(h)[:, 0]).mean()
+        else:
+            out, dout = mlp_tangent(self.state.body, inp, dinp)
+            head = self.state.tf_head
+            tf = self._tf(self.state.tf_bias + head(z[:1])[0, 0] if head is not None else self.state.tf_bias)
         p, dp = mlp_tangent(self.costate.body, inp, dinp)
-        raw = self.state.tf_bias + self.state.tf_head(z[:1])[0, 0]
         x1 = self.center[0] + self.half * out[:, 0]
         x2 = self.center[1] + self.half * out[:, 1]
         vals = (x1, x2, out[:, 2], p[:, 0], p[:, 1])
         ders = (self.half * dout[:, 0], self.half * dout[:, 1], dout[:, 2], dp[:, 0], dp[:, 1])
-        return vals, ders, self._tf(raw)
+        return vals, ders, tf
 
 
 def paper_terms(problem: Problem, model: PaperModel, tau, derivatives: str = "tangent"):
@@ -135,6 +163,31 @@ def paper_terms(problem: Problem, model: PaperModel, tau, derivatives: str = "ta
     return terms, (x1, x2, psi, p1, p2, tf)
 
 
+def annealed_terms(spec: str) -> list[str] | None:
+    """The terms named by ``anneal_terms``: None for "all", else the names of a comma list of terms
+    ("L8") and ranges ("L1-L9"); ValueError for anything else."""
+    if spec.strip() == "all":
+        return None
+    names: list[str] = []
+    for item in (x.strip() for x in spec.split(",")):
+        lo, dash, hi = item.partition("-")
+        ends = [lo.strip(), hi.strip()] if dash else [item]
+        if not all(e in TERM_NAMES for e in ends):
+            raise ValueError(item)
+        i, j = TERM_NAMES.index(ends[0]), TERM_NAMES.index(ends[-1])
+        if j < i:
+            raise ValueError(item)
+        names += [k for k in TERM_NAMES[i:j + 1] if k not in names]
+    return names
+
+
+def reference_term(ref: str, weights: dict[str, float]) -> str:
+    """The annealing's reference: ``ref`` itself, or for "heaviest" the first L1-L9 of largest weight."""
+    if ref != "heaviest":
+        return ref
+    return max(TERM_NAMES[:9], key=lambda k: (weights[k], -TERM_NAMES.index(k)))
+
+
 def train_paper(problem: Problem, cfg: PaperConfig) -> TrainResult:
     dev, dtype = device_of(cfg), getattr(torch, cfg.dtype)
     torch.manual_seed(cfg.seed)
@@ -144,9 +197,10 @@ def train_paper(problem: Problem, cfg: PaperConfig) -> TrainResult:
     decay = cfg.decay or (10.0 if problem.field.time_varying else 2.0)
     params = list(model.parameters())
     opt = torch.optim.Adam(params, lr=cfg.lr)
-    chosen = None if cfg.anneal_terms == "all" else [k.strip() for k in cfg.anneal_terms.split(",")]
-    annealer = (Annealer(weights, cfg.anneal_alpha, cfg.anneal_ref, cfg.anneal_every, cfg.anneal_weighted, chosen)
-                if cfg.anneal else None)
+    chosen = annealed_terms(cfg.anneal_terms)
+    ref = reference_term(cfg.anneal_ref, weights)
+    annealer = (Annealer(weights, cfg.anneal_alpha, ref, cfg.anneal_every, cfg.anneal_weighted, chosen,
+                         cfg.anneal_mode, cfg.anneal_cap) if cfg.anneal else None)
     costate_w = [m.weight for m in model.costate.modules() if isinstance(m, nn.Linear)]
     tau = torch.linspace(0, 1, cfg.n_points, dtype=dtype, device=dev)[:, None]
     if cfg.derivatives == "autograd":

@@ -21,7 +21,7 @@ from mintex.pinn.direct import DirectConfig, train_direct
 from mintex.pinn.fast import FastPinnConfig, train_fast_pinn
 from mintex.pinn.losses import TERM_NAMES
 from mintex.pinn.networks import cpu_threads
-from mintex.pinn.paper import PaperConfig, train_paper
+from mintex.pinn.paper import PaperConfig, annealed_terms, train_paper
 from mintex.problem import Problem
 
 
@@ -72,12 +72,19 @@ def make_config(preset: str, options: dict | None = None, method: str = "pinn"):
         if not (cfg.detours or cfg.s_detours):
             raise OptionError("options detours, s_detours: give at least one initial guess")
     if isinstance(cfg, PaperConfig):
-        check_choice("anneal_ref", cfg.anneal_ref, TERM_NAMES[:9])
-        names = [] if cfg.anneal_terms == "all" else [k.strip() for k in cfg.anneal_terms.split(",")]
-        if any(k not in TERM_NAMES for k in names):
-            raise OptionError(f"option anneal_terms = {cfg.anneal_terms!r}: 'all' or a comma list of L1..L10")
+        check_choice("anneal_ref", cfg.anneal_ref, (*TERM_NAMES[:9], "heaviest"))
+        try:
+            annealed_terms(cfg.anneal_terms)
+        except ValueError:
+            raise OptionError(f"option anneal_terms = {cfg.anneal_terms!r}: 'all' or a comma list of L1..L10 "
+                              "and ranges such as L1-L9") from None
         if not 0.0 <= cfg.anneal_alpha <= 1.0:
             raise OptionError(f"option anneal_alpha = {cfg.anneal_alpha!r}: must be in [0, 1]")
+        check_choice("anneal_mode", cfg.anneal_mode, ("replace", "multiply"))
+        check_choice("tf", cfg.tf, ("head", "scalar", "output"))
+        for key in ("anneal_cap", "tol"):
+            if not getattr(cfg, key) >= 0.0:
+                raise OptionError(f"option {key} = {getattr(cfg, key)!r}: must be >= 0")
     return cfg
 
 

@@ -1,0 +1,137 @@
+"""benchmarks/paper_readings.py (the screen of the paper recipe's readings) and the options it varies
+(mintex/pinn/paper.py, losses.Annealer)."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from benchmarks import paper_readings as pr  # noqa: E402
+from mintex import solvers  # noqa: E402
+from mintex.options import OptionError  # noqa: E402
+from mintex.pinn.losses import Annealer  # noqa: E402
+from mintex.pinn.paper import PaperModel, annealed_terms, paper_terms, reference_term  # noqa: E402
+from mintex.pinn.recipes import make_config, train  # noqa: E402
+from mintex.presets import paper_problem  # noqa: E402
+from mintex.variants import parse_solver_options  # noqa: E402
+
+PINN = solvers.get("pinn")
+
+
+def config_of(options):
+    return dataclasses.asdict(PINN.check_options("paper", options))
+
+
+def test_design_is_a_valid_resolution_three_fraction_with_todays_preset_first():
+    signs = np.array([[row[f] for f in pr.FACTORS] for row in pr.DESIGN])
+    assert signs.shape == (8, 7) and set(signs.ravel()) == {-1, 1}
+    assert (signs.sum(0) == 0).all()  # balanced
+    assert (signs.T @ signs == 8 * np.eye(7)).all()  # orthogonal main effects
+    assert len({tuple(r) for r in signs}) == 8
+    reads = pr.readings()
+    assert config_of(reads["r1"]["options"]) == config_of({})  # r1 = today's preset
+    assert reads["r1"]["options"] == {}
+
+
+def test_every_reading_is_valid_distinct_and_given_to_compare_as_built():
+    reads = pr.readings()
+    configs = {}
+    args = SimpleNamespace(trials=5, workers=2, timeout=3600.0, out="runs/readings", epochs=0)
+    for name, r in reads.items():
+        configs[name] = config_of(r["options"])
+        for f, (_, key, *_levels) in pr.FACTORS.items():
+            assert configs[name][key] == r["levels"][f], (name, f)
+        for field in r["fields"]:
+            cmd = pr.command(name, field, args)
+            assert cmd[cmd.index("--box-constraint") + 1] == "false" and "--resume" in cmd
+            items = [cmd[i + 1] for i, c in enumerate(cmd) if c == "--option"]
+            opts = parse_solver_options(items, ["pinn:paper", "reference"])["pinn:paper"]
+            assert config_of(opts) == configs[name], name  # the --option text round-trips
+    for a, b in itertools.combinations(reads, 2):
+        assert configs[a] != configs[b], (a, b)
+
+
+def _row(trial, solver, **kw):
+    row = {"trial": trial, "solver": solver, "repeat": 0, "status": "ok", "feasible": solver == "reference",
+           "cpu_s": 100.0, "delta_paper": 0.5 if solver != "reference" else 0.0}
+    row.update({k: 1e-3 * (trial + 1) for k in pr.TERMS})
+    row.update(kw)
+    return row
+
+
+def test_summary_reads_a_partial_screen(tmp_path, capsys):
+    done = tmp_path / "paper-static" / "r1"
+    done.mkdir(parents=True)
+    (done / "config.json").write_text(json.dumps({"trials": 5}))
+    rows = [_row(0, "pinn:paper"), _row(0, "reference"), _row(1, "pinn:paper", status="failed", L3=None),
+            _row(1, "reference")]
+    (done / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows) + '{"cut')
+    started = tmp_path / "paper-time-varying" / "r2"
+    started.mkdir(parents=True)
+    (started / "config.json").write_text(json.dumps({"trials": 5}))
+    assert pr.main(["summary", "--out", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert (tmp_path / "summary.md").read_text().strip() == text.strip()
+    static, tv = text.split("### paper-static")[1].split("### paper-time-varying")
+    line = next(s for s in static.splitlines() if s.startswith("| r1 |"))
+    assert "| 2/5 |" in line and "| 0/2 |" in line and "0.001 ± 0" in line and "◀ closest" in line
+    assert "| 100 |" in line  # CPU s per solve
+    closeness = float(line.split("|")[-3].split()[0])
+    assert closeness == pytest.approx(np.mean([abs(math.log10(1e-3 / pr.paper_table("paper-static")[k][0]))
+                                               for k in pr.TERMS]), abs=0.01)
+    assert sum("| pending |" in s for s in text.splitlines()) == 2 * len(pr.readings()) - 1 - 2
+    assert "| 0/5 |" in next(s for s in tv.splitlines() if s.startswith("| r2 |"))
+
+
+def test_new_paper_options_are_checked():
+    assert annealed_terms("all") is None and annealed_terms("L8,L9") == ["L8", "L9"]
+    assert annealed_terms("L1-L9") == [f"L{k}" for k in range(1, 10)]
+    for bad in ({"anneal_terms": "L0"}, {"anneal_terms": "L9-L1"}, {"anneal_mode": "add"}, {"tf": "free"},
+                {"anneal_cap": -1}, {"tol": -1e-3}, {"anneal_ref": "L10"}):
+        with pytest.raises(OptionError):
+            make_config("paper", bad)
+    assert reference_term("heaviest", {f"L{k}": w for k, w in enumerate([100, 0, 2, 2, 200, 200, 75, 50, 50], 1)
+                                       }) == "L5"
+
+
+def test_multiply_mode_and_cap_of_the_annealer():
+    a = torch.nn.Parameter(torch.tensor(0.5, dtype=torch.float64))
+    b = torch.nn.Parameter(torch.tensor(2.0, dtype=torch.float64))
+    y = a * torch.tanh(b * torch.tensor([0.0, 0.5, 1.0], dtype=torch.float64))
+    terms = {"L1": (y ** 2).mean(), "L3": ((y - 1) ** 2).mean(), "L8": y[0] ** 2 + a ** 2}
+    w0 = {"L1": 100.0, "L3": 2.0, "L8": 50.0}
+
+    def grads(t):
+        return torch.cat([g.abs().reshape(-1) for g in torch.autograd.grad(t, [a, b], retain_graph=True)])
+
+    hat3 = float(grads(terms["L1"]).max() / grads(terms["L3"]).mean())  # unweighted numerator
+    out = Annealer(w0, mode="multiply").update(terms, [a, b])
+    assert out["L3"] == pytest.approx(2.0 * (0.9 + 0.1 * hat3), rel=1e-12) and out["L1"] == 100.0
+    capped = Annealer(w0, mode="multiply", cap=1.01).update(terms, [a, b])
+    assert capped["L3"] == pytest.approx(2.0 * min(1.01, 0.9 + 0.1 * hat3), rel=1e-12)
+    rep = Annealer(w0, cap=1.5).update(terms, [a, b])  # replace mode: weight <= cap x Table I
+    assert all(rep[k] <= 1.5 * w0[k] for k in w0)
+
+
+@pytest.mark.parametrize("tf", ["head", "scalar", "output"])
+def test_tf_readings_train_and_their_tangents_equal_autograd(tf):
+    prob = paper_problem("paper-time-varying", (-10.0, -10.0), (10.0, 8.0))
+    cfg = make_config("paper", {"tf": tf, "dtype": "float64", "state_width": 16, "costate_width": 16})
+    torch.manual_seed(2)
+    model = PaperModel(prob, cfg).double()
+    tau = torch.linspace(0, 1, 17, dtype=torch.float64)[:, None]
+    fwd, out = paper_terms(prob, model, tau, "tangent")
+    ref, out_ref = paper_terms(prob, model, tau.clone().requires_grad_(True), "autograd")
+    assert float(out[5].detach()) == pytest.approx(float(out_ref[5].detach()), rel=1e-12)
+    for k in fwd:
+        assert float(fwd[k].detach()) == pytest.approx(float(ref[k].detach()), rel=1e-9, abs=1e-12), k
+    res = train(prob, "paper", make_config("paper", {"tf": tf, "epochs": 2, "n_points": 32}))
+    assert res.epochs == 2 and np.isfinite(res.x).all() and res.t[-1] > 0
