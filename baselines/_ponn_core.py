@@ -19,10 +19,10 @@ with S = |xf - x0| and P = lam + base.  H_d is 0 on static fields (H = 0 at ever
 time-varying ones it is the transversality condition H(tf) = 0 carried back along dH/dt = dc/dt, as
 an extra state with H_d(1) = 0 built in (local, so the Jacobian stays sparse).  The unknowns enter
 linearly through the basis matrices, so the Jacobian is assembled by the chain rule through c, grad c
-and the Hessian of c (:func:`threat_derivatives`: mintex.threat has no second derivatives; they live
-here for now), one dense block per element.  Each LM step eliminates every element's weights (batched
-small solves, static condensation) and solves the banded system of the edge values left, bordered by q:
-a few milliseconds per step, no large dense factorization.
+and the Hessian of c (:func:`mintex.threat.second_derivatives`), one dense block per element.  Each LM
+step eliminates every element's weights (batched small solves, static condensation) and solves the
+banded system of the edge values left, bordered by q: a few milliseconds per step, no large dense
+factorization.
 
 See docs/pinn.md (``ponn``: Pontryagin neural network).
 """
@@ -31,30 +31,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from mintex import threat
+
 Q_CLIP = 8.0  # |log(tf / tf0)| is clipped inside the residual (a wild step cannot overflow exp)
-
-
-def threat_derivatives(field, x1, x2, t):
-    """Per point (arrays (N,); t may be a scalar): c, (c1, c2), (c11, c12, c22), ct, (ct1, ct2), ctt of
-    c = base + scale sum_i w_i(t) exp(-1/2 d^T L_i d), d = x - a_i (the formula of mintex.threat)."""
-    arr = field.arrays
-    a0, ctr, lam = arr["a0"], arr["center"], arr["Lambda"]
-    d1, d2 = x1[:, None] - ctr[:, 0], x2[:, None] - ctr[:, 1]  # (N, K)
-    l11, l12, l22 = lam[:, 0, 0], lam[:, 0, 1], lam[:, 1, 1]
-    q1, q2 = l11 * d1 + l12 * d2, l12 * d1 + l22 * d2  # L d
-    g = np.exp(-0.5 * (d1 * q1 + d2 * q2))
-    if field.time_varying:
-        tt = np.broadcast_to(np.asarray(t, float), x1.shape)[:, None]
-        cos, sin = np.cos(a0 * tt), np.sin(a0 * tt)
-        w = field.scale * 0.5 * a0 * (1.5 + cos)
-        dw, ddw = -field.scale * 0.5 * a0 ** 2 * sin, -field.scale * 0.5 * a0 ** 3 * cos
-    else:
-        w, dw, ddw = field.scale * a0, 0.0 * a0, 0.0 * a0
-    wg, dg = w * g, dw * g
-    c = field.base + wg.sum(-1)
-    grad = (-(wg * q1).sum(-1), -(wg * q2).sum(-1))
-    hess = ((wg * (q1 * q1 - l11)).sum(-1), (wg * (q1 * q2 - l12)).sum(-1), (wg * (q2 * q2 - l22)).sum(-1))
-    return c, grad, hess, dg.sum(-1), (-(dg * q1).sum(-1), -(dg * q2).sum(-1)), (ddw * g).sum(-1)
 
 
 def cgl_points(n: int) -> np.ndarray:
@@ -180,7 +159,7 @@ class PairResidual:
         der = np.einsum("fek,enk->fen", L, self.dB)
         x, p = val[:2], val[2:4]
         t = self.tau * tf
-        c, grad, hess, ct, ctx, ctt = threat_derivatives(pr.field, x[0].ravel(), x[1].ravel(), t.ravel())
+        c, grad, hess, ct, ctx, ctt = threat.second_derivatives(pr.field, x[0].ravel(), x[1].ravel(), t.ravel())
         c, ct, ctt = (a.reshape(t.shape) for a in (c, ct, ctt))
         grad, hess, ctx = (np.stack(a).reshape(-1, *t.shape) for a in (grad, hess, ctx))
         norm = np.sqrt(p[0] ** 2 + p[1] ** 2 + (1e-12 * self.Pv) ** 2)
@@ -290,7 +269,7 @@ class PairResidual:
         """J = tf int_0^1 (lam + c(x, tau tf)) dtau (Clenshaw-Curtis per element)."""
         L, tf = self.coefficients(theta)
         x = np.einsum("fek,nk->fen", L[:2], self.B)
-        c = threat_derivatives(self.pr.field, x[0].ravel(), x[1].ravel(), (self.tau * tf).ravel())[0]
+        c = threat.value(self.pr.field, x[0].ravel(), x[1].ravel(), (self.tau * tf).ravel())
         return float(tf * self.w.ravel() @ (self.pr.lam + c))
 
     def fit(self, fields, tf: float):

@@ -1,12 +1,22 @@
-"""``pinn-shooting``: the per-pair PINN's co-states as the guess of a co-state shooting.
+"""``pinn-shooting``: the per-pair PINN's answer polished into an extremal, never worse than the PINN.
 
 The PINN of :mod:`mintex.pinn.recipes` (preset ``fast`` or ``smoke``, the solver's preset) is trained
-on the pair; its p(0) and tf seed a Levenberg-Marquardt polish of the co-state shooting residual
-(:mod:`mintex.baselines._shooting.costate`), on static and time-varying fields alike.  ``guess=line``
-starts from the flat-field straight line instead; options ``pinn_<name>`` go to the PINN's config.
+on the pair, and its answer (:func:`mintex.pinn.recipes.keep_best`, as ``pinn`` returns it) is
+polished on the PMP system:
+
+- ``polish=bvp`` (default): its whole trajectory (x, p, tf) seeds a collocation solve of the boundary
+  value problem (:mod:`mintex.baselines._shooting.bvp`, ``scipy.integrate.solve_bvp``);
+- ``polish=lm``: its p(0) and tf seed a Levenberg-Marquardt polish of the co-state single-shooting
+  residual (:mod:`mintex.baselines._shooting.costate`), the authors' follow-up.
+
+When the polish fails, is infeasible (the evaluator's replay), leaves the box where the box
+constrains, or costs more, the PINN's own answer is returned and the message and ``info["answer"]``
+say so (``fallback=false``: a failure row instead, to measure the polish alone).  ``guess=line``
+starts from the flat-field straight line instead (no PINN, no fallback); options ``pinn_<name>`` go to
+the PINN's config.
 
     python -m mintex.solve problem.json --solver pinn-shooting [--preset fast|smoke]
-        [--option guess=line] [--option max_nfev=100] [--option pinn_width=32]
+        [--option polish=lm] [--option guess=line] [--option pinn_width=32]
 
 See docs/shooting.md (``pinn-shooting``).
 """
@@ -18,12 +28,14 @@ import re
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from mintex.baselines._shooting.bvp import polish_bvp
 from mintex.baselines._shooting.costate import CostateSystem
 from mintex.baselines._shooting.newton import polish
 
 from mintex import threat
-from mintex.evaluate import wall_clearance
+from mintex.evaluate import replay_check, wall_clearance
 from mintex.options import OptionError, build_config, check_choice
+from mintex.pmp import analytic_costate
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
 from mintex.trajectory import SolverOutput, Trajectory
@@ -33,9 +45,14 @@ PREFIX = "pinn_"
 
 @dataclass
 class PinnShootingOptions:
-    guess: str = "pinn"  # guess of z = (p(0), tf): "pinn" (train the per-pair PINN) or "line" (straight line)
-    max_nfev: int = 50  # least_squares (LM) residual evaluations at most
-    tol: float = 1e-6  # converged: max |residual| (terminal miss [m], scaled H(tf)) below this
+    guess: str = "pinn"  # "pinn" (train the per-pair PINN) or "line" (the straight line, flat-field co-states)
+    polish: str = "bvp"  # "bvp": collocation of the whole guess (solve_bvp); "lm": single shooting from p(0), tf
+    fallback: bool = True  # return the PINN's answer when the polish fails, is infeasible or costs more
+    bvp_nodes: int = 101  # bvp: initial mesh nodes (the guess sampled evenly in t / tf)
+    bvp_tol: float = 1e-6  # bvp: solve_bvp's tol and bc_tol
+    bvp_max_nodes: int = 20000  # bvp: mesh nodes at most
+    max_nfev: int = 50  # lm: least_squares residual evaluations at most
+    tol: float = 1e-6  # lm: converged when max |residual| (terminal miss [m], scaled H(tf)) is below this
     rtol: float = 1e-10  # integration tolerance of the shooting and of the returned trajectory
     n_out: int = 501  # samples of the returned trajectory
     stay_in_workspace: bool = True  # fail an extremal that leaves the workspace box (where the box constrains)
@@ -59,10 +76,11 @@ class PinnShooting(Solver):
     requires = ("torch", "scipy", "casadi")
     config_class = PinnShootingOptions
     preset_overrides = {"fast": {}, "smoke": {}}  # the PINN's presets (its own options are the same in both)
-    option_bounds = {"max_nfev": 1, "n_out": 2}
+    option_bounds = {"max_nfev": 1, "n_out": 2, "bvp_nodes": 3, "bvp_max_nodes": 3}
     seed_option = "pinn_seed"  # the PINN guess's torch seed (mintex.solvers.Solver)
     seed_at_solve = True  # each solve trains its PINN from scratch
-    description = "per-pair PINN guess of p(0), tf polished by co-state shooting (least_squares LM)"
+    description = ("per-pair PINN's answer polished on the PMP system (solve_bvp from its whole trajectory, or "
+                   "LM shooting from its p(0)); the PINN's answer when the polish fails or costs more")
 
     @classmethod
     def seed_key(cls, options):
@@ -78,7 +96,8 @@ class PinnShooting(Solver):
                            bounds=cls.option_bounds, context=f" (PINN options take the prefix {PREFIX})",
                            owner=cls.name)
         check_choice("guess", cfg.guess, ("pinn", "line"))
-        for key in ("tol", "rtol"):
+        check_choice("polish", cfg.polish, ("bvp", "lm"))
+        for key in ("tol", "rtol", "bvp_tol"):
             if not getattr(cfg, key) > 0:
                 raise OptionError(f"option {key} = {getattr(cfg, key)!r}: must be > 0")
         cls.pinn_config(preset, options)
@@ -107,54 +126,91 @@ class PinnShooting(Solver):
         super().reseed(seed)
         self.pinn_cfg = self.pinn_config(self.preset, self.options)
 
-    def _line_guess(self, problem: Problem):
-        c0 = float(threat.value(problem.field, problem.x0[0], problem.x0[1], 0.0))
-        unit = (problem.xf - problem.x0) / problem.distance
-        return -(problem.lam + c0) / problem.speed * unit, problem.distance / problem.speed
+    def _line(self, problem: Problem) -> Trajectory:
+        """The straight line at speed v with its flat-field co-states p = -(lam + c)/v u (H = 0 along it)."""
+        tf = problem.distance / problem.speed
+        t = np.linspace(0.0, tf, 101)
+        x = problem.x0 + np.outer(t / tf, problem.xf - problem.x0)
+        psi = np.full(t.size, math.atan2(*(problem.xf - problem.x0)[::-1]))
+        c = threat.value(problem.field, x[:, 0], x[:, 1], t)
+        return Trajectory(t, x, psi, np.column_stack(analytic_costate(problem.lam, problem.speed, c, psi)))
 
-    def _pinn_guess(self, problem: Problem, info: dict):
-        """(p(0), tf) of the trained PINN, or None with the reason in info["why"]."""
-        from mintex.evaluate import trajectory_cost
-        from mintex.pinn.recipes import train
+    def _pinn(self, problem: Problem, info: dict):
+        """(the PINN's answer as ``pinn`` returns it, its checkpoints), or (None, reason)."""
+        from mintex.pinn.recipes import keep_best, train
 
         try:
             res = train(problem, self.preset, self.pinn_cfg)
-        except (FloatingPointError, RuntimeError) as exc:
-            info["why"] = f"PINN training failed: {exc}"
-            return None
+        except (FloatingPointError, RuntimeError, ValueError) as exc:
+            return None, f"PINN training failed: {exc}"
         info.update(pinn_train_time_s=float(res.train_time_s), pinn_epochs=int(res.epochs))
         traj = Trajectory(res.t, res.x, res.psi, res.p)
-        if traj.check() is None:
-            info["pinn_cost"] = float(trajectory_cost(problem, traj))
-            info["pinn_terminal_gap"] = float(np.linalg.norm(res.x[-1] - problem.xf))
-        return np.asarray(res.p[0], float), float(res.t[-1])
+        why = traj.check()
+        if why:
+            return None, f"the PINN's trajectory is unusable: {why}"
+        if getattr(self.pinn_cfg, "keep_best", False):
+            traj, kept = keep_best(problem, traj, res.checkpoints)
+            info["pinn_kept"] = kept["kept"]
+        info["pinn_terminal_gap"] = float(np.linalg.norm(traj.x[-1] - problem.xf))
+        return traj, res.checkpoints
+
+    def _polish(self, problem: Problem, guess: Trajectory, info: dict):
+        """(the polished extremal or None, why not, iterations)."""
+        o = self.cfg
+        if o.polish == "bvp":
+            r = polish_bvp(problem, guess, nodes=o.bvp_nodes, tol=o.bvp_tol, max_nodes=o.bvp_max_nodes,
+                           n_out=o.n_out)
+            info.update(bvp_nodes=r.nodes, bvp_iterations=r.iterations, bvp_max_residual=r.max_residual)
+            return r.trajectory, ("" if r.ok else f"solve_bvp did not converge: {r.message}"), r.iterations
+        p0, tf0 = np.asarray(guess.p[0], float), float(guess.tf)
+        info.update(guess_p0=[float(p0[0]), float(p0[1])], guess_tf=tf0)
+        if not (np.all(np.isfinite(p0)) and np.isfinite(tf0) and tf0 > 0 and np.linalg.norm(p0) > 0):
+            return None, f"unusable guess p(0) = {p0}, tf = {tf0}", 0
+        pol = polish(self.system.endpoint, problem, np.array([p0[0], p0[1], tf0]), o.rtol, o.max_nfev)
+        info.update(nfev=pol.nfev, lm_residual=pol.residual)
+        if not pol.residual <= o.tol:
+            return None, f"LM did not converge: {pol.message}", pol.nfev
+        traj, _ = self.system.trajectory(problem, pol.z, o.rtol, o.n_out)
+        why = traj.check() or (None if traj.t.size == o.n_out else "integration stopped early")
+        if why:
+            return None, f"the converged extremal cannot be integrated: {why}", pol.nfev
+        return traj, "", pol.nfev
 
     def solve(self, problem: Problem) -> SolverOutput:
         o = self.cfg
         if math.dist(problem.x0, problem.xf) < 1e-9:
             return SolverOutput.failed("start and goal coincide")
-        info: dict = {"guess": o.guess, "pinn_train_time_s": 0.0}
-        guess = self._pinn_guess(problem, info) if o.guess == "pinn" else self._line_guess(problem)
-        if guess is None:
-            return SolverOutput("failed", info.pop("why"), None, 0, info)
-        p0, tf0 = guess
-        info.update(guess_p0=[float(p0[0]), float(p0[1])], guess_tf=float(tf0))
-        if not (np.all(np.isfinite(p0)) and np.isfinite(tf0) and tf0 > 0 and np.linalg.norm(p0) > 0):
-            return SolverOutput("failed", f"unusable {o.guess} guess p(0) = {p0}, tf = {tf0}", None, 0, info)
-        pol = polish(self.system.endpoint, problem, np.array([p0[0], p0[1], tf0]), o.rtol, o.max_nfev)
-        info.update(nfev=pol.nfev, lm_residual=pol.residual)
-        if not pol.residual <= o.tol:
-            return SolverOutput("failed", f"LM from the {o.guess} guess did not converge: {pol.message}", None,
-                                pol.nfev, info)
-        traj, cost = self.system.trajectory(problem, pol.z, o.rtol, o.n_out)
-        why = traj.check() or (None if traj.t.size == o.n_out else "integration stopped early")
-        if why:
-            return SolverOutput("failed", f"converged extremal cannot be integrated: {why}", None, pol.nfev, info)
-        clearance = wall_clearance(problem.workspace, traj.x)
-        info.update(cost=cost, wall_clearance=clearance)
-        # In the box, up to 1e-6 m (as shooting-scipy), where the box constrains the problem.
-        if o.stay_in_workspace and problem.box_constraint and not clearance >= -1e-6:
-            return SolverOutput("failed", f"converged extremal leaves the workspace by {-clearance:.3g} m", None,
-                                pol.nfev, info)
-        return SolverOutput("ok", f"LM from the {o.guess} guess converged in {pol.nfev} evaluations: "
-                                  f"J = {cost:.6g} (residual {pol.residual:.1e})", traj, pol.nfev, info)
+        info: dict = {"guess": o.guess, "polish": o.polish, "pinn_train_time_s": 0.0}
+        checkpoints: list = []
+        if o.guess == "pinn":
+            guess, checkpoints = self._pinn(problem, info)
+            if guess is None:
+                return SolverOutput("failed", checkpoints, None, 0, info)
+        else:
+            guess = self._line(problem)
+        traj, why, iters = self._polish(problem, guess, info)
+        if traj is not None:
+            clearance = wall_clearance(problem.workspace, traj.x)
+            info["wall_clearance"] = clearance
+            # In the box, up to 1e-6 m (as shooting-scipy), where the box constrains the problem.
+            if o.stay_in_workspace and problem.box_constraint and not clearance >= -1e-6:
+                traj, why = None, f"the extremal leaves the workspace by {-clearance:.3g} m"
+        ev = replay_check(problem, traj)
+        if traj is not None:
+            info["polished_cost"] = ev.credited_cost
+            if not ev.feasible:
+                traj, why = None, f"the extremal's replay is infeasible (miss {ev.terminal_miss:.3g} m)"
+        what = f"{o.polish} from the {o.guess} guess"
+        if o.guess == "pinn" and o.fallback:
+            own = replay_check(problem, guess)
+            info["pinn_cost"], info["pinn_feasible"] = own.credited_cost, own.feasible
+            if traj is not None and own.feasible and not ev.credited_cost <= own.credited_cost:
+                traj, why = None, f"the extremal costs more (J = {ev.credited_cost:.6g}) than the PINN's answer"
+            if traj is None:
+                info["answer"] = "pinn"
+                return SolverOutput("ok", f"the PINN's answer ({what}: {why})", guess, iters, info, checkpoints)
+        if traj is None:
+            return SolverOutput("failed", f"{what}: {why}", None, iters, info, checkpoints)
+        info["answer"] = "polished"
+        return SolverOutput("ok", f"{what} converged ({iters} iterations): J = {ev.credited_cost:.6g}", traj,
+                            iters, info, checkpoints)

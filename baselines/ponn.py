@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mintex import threat
 from mintex.options import OptionError, check_choice
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
@@ -207,13 +208,13 @@ def initial_fields(core, problem: Problem, path, n: int = 1001):
     tv = problem.field.time_varying
     hd = np.zeros(n)
     if tv:
-        ct = core.threat_derivatives(problem.field, x[0], x[1], tq * tf)[3]
+        ct = threat.time_derivative(problem.field, x[0], x[1], tq * tf)
         inc = 0.5 * (ct[1:] + ct[:-1]) * np.diff(tq)
         hd[:-1] = -tf * np.cumsum(inc[::-1])[::-1]
 
     def fields(tau):
         xs, dxs = path(tau)
-        c = core.threat_derivatives(problem.field, xs[0], xs[1], tau * tf)[0]
+        c = threat.value(problem.field, xs[0], xs[1], tau * tf)
         h = np.interp(tau, tq, hd)
         p = -(problem.lam + c - h) / problem.speed * dxs / np.maximum(np.hypot(dxs[0], dxs[1]), 1e-300)
         return np.vstack([xs, p] + ([h] if tv else []))

@@ -217,23 +217,36 @@ def evaluate(problem: Problem, traj: Trajectory | None, miss_tol: float | None =
     [m] bounds the replay's terminal miss and, when ``problem.box_constraint``, the workspace
     excursion (default :func:`miss_tolerance`)."""
     ev = Evaluation(miss_tol=miss_tolerance(problem.workspace) if miss_tol is None else float(miss_tol))
-    miss_tol = ev.miss_tol
     if traj is None or traj.check() is not None:
         return ev
+    _flight(problem, traj, ev)
+    ev.cost_paper = paper_cost(problem, traj)
+    ev.residuals, ev.costate_source = residuals(problem, traj)
+    return ev
+
+
+def _flight(problem: Problem, traj: Trajectory, ev: Evaluation) -> None:
+    """Fill ``ev``'s cost, replay, flown cost, excursion and feasibility (``ev.miss_tol`` set)."""
     ev.tf = traj.tf
     ev.cost = trajectory_cost(problem, traj)
-    ev.cost_paper = paper_cost(problem, traj)
     ev.terminal_miss, ev.replay_cost, replayed = replay(problem, traj, dense=2048)
     if replayed is not None and np.isfinite(ev.replay_cost):
         ev.flown_cost = ev.replay_cost + completion_cost(problem, replayed[-1, 1:], traj.tf)
-    ev.residuals, ev.costate_source = residuals(problem, traj)
     dense = _spline(traj.t, traj.x)(np.linspace(0.0, traj.tf, 2048))
     pts = [traj.x, dense] + ([replayed[:, 1:]] if replayed is not None else [])
     ev.workspace_excursion = workspace_excursion(problem, np.vstack(pts))
     # The box counts only where it constrains the problem; without it (the paper's formulation) the
     # excursion is still recorded but a path may leave the box.
-    ev.feasible = bool(np.isfinite(ev.terminal_miss) and ev.terminal_miss <= miss_tol
-                       and (ev.workspace_excursion <= miss_tol or not problem.box_constraint))
+    ev.feasible = bool(np.isfinite(ev.terminal_miss) and ev.terminal_miss <= ev.miss_tol
+                       and (ev.workspace_excursion <= ev.miss_tol or not problem.box_constraint))
+
+
+def replay_check(problem: Problem, traj: Trajectory | None, miss_tol: float | None = None) -> Evaluation:
+    """:func:`evaluate` without the residuals and the paper's cost (they stay NaN): the feasibility
+    and credited cost of an answer, for a solver choosing among its own answers."""
+    ev = Evaluation(miss_tol=miss_tolerance(problem.workspace) if miss_tol is None else float(miss_tol))
+    if traj is not None and traj.check() is None:
+        _flight(problem, traj, ev)
     return ev
 
 

@@ -11,7 +11,8 @@ torch tensors or CasADi SX/MX expressions, broadcastable with each other and wit
 backends evaluate literally the same expression (:func:`_peak`) and cannot drift
 apart.  Torch inputs evaluate every peak at once on a trailing peak axis; numpy,
 CasADi and Gekko inputs loop over the peaks.  :func:`derivatives` gives c, its
-gradient and dc/dt in one pass.
+gradient and dc/dt in one pass; :func:`second_derivatives` (numpy) adds the Hessian and the
+time derivatives of the gradient.
 """
 
 from __future__ import annotations
@@ -155,6 +156,31 @@ def derivatives(field: Field, x1, x2, t=0.0):
     c = _sum_value(field, w, g)
     ct = (dw * g).sum(-1) if field.time_varying else 0.0 * c
     return (c, *_sum_gradient(w, g, d1, d2, lam), ct)
+
+
+def second_derivatives(field: Field, x1, x2, t=0.0):
+    """Numpy only, per point (x1, x2 arrays (N,); t an array (N,) or a scalar): c, its gradient
+    (c1, c2), its Hessian (c11, c12, c22), ct, (ct1, ct2) and ctt, all peaks at once (the Jacobians of
+    the PMP residuals need the Hessian; the formula is :func:`_peak`'s, differentiated by hand and
+    tested against :func:`gradient` and finite differences)."""
+    arr = field.arrays
+    a0, ctr, lam = arr["a0"], arr["center"], arr["Lambda"]
+    d1, d2 = x1[:, None] - ctr[:, 0], x2[:, None] - ctr[:, 1]  # (N, K)
+    l11, l12, l22 = lam[:, 0, 0], lam[:, 0, 1], lam[:, 1, 1]
+    q1, q2 = l11 * d1 + l12 * d2, l12 * d1 + l22 * d2  # L d
+    g = np.exp(-0.5 * (d1 * q1 + d2 * q2))
+    if field.time_varying:
+        tt = np.broadcast_to(np.asarray(t, float), x1.shape)[:, None]
+        cos, sin = np.cos(a0 * tt), np.sin(a0 * tt)
+        w = field.scale * 0.5 * a0 * (1.5 + cos)
+        dw, ddw = -field.scale * 0.5 * a0 ** 2 * sin, -field.scale * 0.5 * a0 ** 3 * cos
+    else:
+        w, dw, ddw = field.scale * a0, 0.0 * a0, 0.0 * a0
+    wg, dg = w * g, dw * g
+    c = field.base + wg.sum(-1)
+    grad = (-(wg * q1).sum(-1), -(wg * q2).sum(-1))
+    hess = ((wg * (q1 * q1 - l11)).sum(-1), (wg * (q1 * q2 - l12)).sum(-1), (wg * (q2 * q2 - l22)).sum(-1))
+    return c, grad, hess, dg.sum(-1), (-(dg * q1).sum(-1), -(dg * q2).sum(-1)), (ddw * g).sum(-1)
 
 
 def grid(field: Field, workspace, n: int = 200, t: float = 0.0):

@@ -228,3 +228,29 @@ def test_a_reseeded_network_answers_as_one_built_with_that_seed(name, key, small
     c = cls(PEAK, "smoke", small).run(PEAK)
     assert a.status == b.status == "ok" and reseeded.config()[key] == 5
     assert np.array_equal(a.trajectory.x, b.trajectory.x) and not np.array_equal(a.trajectory.x, c.trajectory.x)
+
+
+def test_keep_best_returns_the_cheapest_feasible_replay_and_never_an_untrained_fit():
+    from mintex.pinn.recipes import keep_best
+    from mintex.trajectory import Checkpoint
+
+    prob = Problem(((-15.0, 15.0), (-15.0, 15.0)), 10.0, 0.5, Field("static", (), 2.0, 5.0),
+                   (-10.0, -10.0), (10.0, 8.0))
+    tf = prob.distance / prob.speed
+    t = np.linspace(0.0, tf, 80)
+    line = Trajectory(t, prob.x0 + np.outer(t / tf, prob.xf - prob.x0),
+                      np.full(80, math.atan2(*(prob.xf - prob.x0)[::-1])))
+    bent = Trajectory(t, line.x, line.psi + 0.3)  # its replay misses the goal by metres
+    slow = Trajectory(t * 1.2, line.x, line.psi)  # flies past the goal: infeasible too
+    # The final answer misses: a feasible trained checkpoint is kept, never the fit.
+    traj, info = keep_best(prob, bent, [Checkpoint(0.1, line, "fit"), Checkpoint(0.2, slow, "candidates"),
+                                        Checkpoint(0.3, line, "refine")])
+    assert traj is line and info["kept"] == "refine"
+    assert [r[0] for r in info["replays"]] == ["candidates", "refine", "final"]
+    assert [r[1] for r in info["replays"]] == [False, True, False]
+    # Nothing feasible but the fit: the final answer stays.
+    traj, info = keep_best(prob, bent, [Checkpoint(0.1, line, "fit")])
+    assert traj is bent and info["kept"] == "final"
+    # A feasible final answer that is the cheapest stays the answer.
+    traj, info = keep_best(prob, line, [Checkpoint(0.2, bent, "refine")])
+    assert traj is line and info["kept"] == "final"

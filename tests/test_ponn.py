@@ -41,7 +41,7 @@ def test_threat_derivatives_and_jacobian_match_finite_differences(field):
     pr = paper_problem(field)
     rng = np.random.default_rng(0)
     x1, x2, t = rng.uniform(-15, 15, 40), rng.uniform(-15, 15, 40), rng.uniform(0, 3, 40)
-    c, grad, hess, ct, ctx, ctt = core.threat_derivatives(pr.field, x1, x2, t)
+    c, grad, hess, ct, ctx, ctt = threat.second_derivatives(pr.field, x1, x2, t)
     assert np.allclose(c, threat.value(pr.field, x1, x2, t), rtol=0, atol=1e-12)
     assert np.allclose(grad, threat.gradient(pr.field, x1, x2, t), rtol=0, atol=1e-12)
     assert np.allclose(ct, threat.time_derivative(pr.field, x1, x2, t), rtol=0, atol=1e-12)

@@ -84,6 +84,8 @@ class FastPinnConfig:
     threads: int = 1  # torch CPU threads while training (restored after)
     checkpoints: bool = True  # record intermediate answers (SolverOutput.checkpoints); off: none made
     checkpoint_every: int = 200  # refinement L-BFGS evaluations between checkpoints (0 = stage ends only)
+    keep_best: bool = True  # answer: the cheapest checkpoint (or final state) whose replay is feasible, not
+    #   simply the last (mintex.pinn.solver.keep_best; its replays count in the solve's CPU time)
 
 
 # Preset "smoke": a few-second ``fast`` run for smoke tests (quality irrelevant).

@@ -7,13 +7,16 @@
 ``pinn`` (a network trained on the PMP conditions): ``fast`` (:mod:`mintex.pinn.fast`, ours),
 ``paper`` (:mod:`mintex.pinn.paper`, the seed paper's recipe), ``smoke`` (a few seconds).
 ``neural-direct`` (a direct method with a neural path, :mod:`mintex.pinn.direct`):
-``default``, ``smoke``.  Invalid options raise :class:`mintex.options.OptionError`.
+``default``, ``smoke``.  Invalid options raise :class:`mintex.options.OptionError`.  :func:`keep_best`
+picks a training's answer among its checkpoints by the evaluator's replay (the fast preset's
+``keep_best``).
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
+from mintex.evaluate import replay_check
 from mintex.options import OptionError, build_config, check_choice
 from mintex.pinn import direct, fast
 from mintex.pinn.common import TrainResult, device_of
@@ -23,6 +26,7 @@ from mintex.pinn.losses import TERM_NAMES
 from mintex.pinn.networks import cpu_threads
 from mintex.pinn.paper import PaperConfig, annealed_terms, train_paper
 from mintex.problem import Problem
+from mintex.trajectory import Trajectory
 
 
 class Recipe(NamedTuple):
@@ -93,3 +97,24 @@ def train(problem: Problem, preset: str, cfg, method: str = "pinn") -> TrainResu
     trainer = RECIPES[method][preset].trainer
     with cpu_threads(cfg.threads, device_of(cfg)):
         return trainer(problem, cfg)
+
+
+UNTRAINED = ("fit",)  # checkpoint labels of nets not yet trained by the PMP loss (mintex.pinn.fast)
+
+
+def keep_best(problem: Problem, final: Trajectory, checkpoints) -> tuple[Trajectory, dict]:
+    """The cheapest answer among the checkpoints and the final one whose replay is feasible (the
+    evaluator's :func:`~mintex.evaluate.replay_check` at its default tolerance; its credited cost
+    decides); the final answer when none is.  Checkpoints made before the PMP loss trained anything
+    (``UNTRAINED``: the fit to the initial guesses) are not candidates, so the answer is always a
+    network trained by that loss.  Returns (trajectory, info): ``kept`` (the checkpoint's
+    label or "final") and ``replays`` ([label, feasible, credited cost] per answer tried)."""
+    tried = [(c.label, c.trajectory) for c in checkpoints if c.label not in UNTRAINED] + [("final", final)]
+    replays, best = [], ("final", final, float("inf"))
+    for label, traj in tried:
+        ev = replay_check(problem, traj)
+        cost = ev.credited_cost
+        replays.append([label, ev.feasible, cost])
+        if ev.feasible and cost < best[2]:
+            best = (label, traj, cost)
+    return best[1], {"kept": best[0], "replays": replays}
