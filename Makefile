@@ -20,7 +20,7 @@ test: $(STAMP)
 	$(PY) -m pytest
 
 lint: $(STAMP)
-	$(PY) -m ruff check mintex baselines tests benchmarks
+	$(PY) -m ruff check mintex baselines tests benchmarks examples
 
 # The main job: static + time-varying paper-field benchmarks (fast preset) and their reports, on the
 # paper's formulation (no state constraint: the workspace only frames the pairs). Resumable. The same

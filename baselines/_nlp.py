@@ -134,7 +134,7 @@ class Transcription:
         # One Ipopt instance for every pair; the Opti declaration above is only read, never re-solved.
         opts = {**IPOPT_DEFAULTS, **(ipopt or {})}
         nlp = {"x": opti.x, "f": opti.f, "g": opti.g}
-        self.solver = ca.nlpsol("hs", "ipopt", nlp, {"expand": True, "print_time": False,
+        self.solver = ca.nlpsol("hs", "ipopt", nlp, {"expand": f.grid is None, "print_time": False,
                                                      "error_on_fail": False, "ipopt": opts})
         self._lbg = np.asarray(ca.evalf(opti.lbg)).ravel()
         self._ubg = np.asarray(ca.evalf(opti.ubg)).ravel()

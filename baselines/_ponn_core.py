@@ -106,7 +106,7 @@ class PairResidual:
         self.w = self.h[:, None] * clenshaw_curtis(n)  # quadrature of int_0^1 dtau, (E, n)
         self.tau = self.edges[:-1, None] + self.h[:, None] * self.sigma
         self.tv = problem.field.time_varying
-        self.S, self.P = problem.distance, problem.lam + problem.field.base
+        self.S, self.P = problem.distance, problem.lam + problem.field.level
         self.Pv, self.tf0 = self.P / problem.speed, problem.distance / problem.speed
         # row scales: kinematics / S, co-states / (P / v), Hamiltonian (and H_d's rate) / P, times the weights
         self.sk, self.sc, self.sh = (w / u for w, u in zip(self.weights, (self.S, self.Pv, self.P)))

@@ -73,6 +73,10 @@ class ShootingGekko(Solver):
             return ("shooting-gekko solves the paper's reduced heading ODE, which needs H = 0 along the path "
                     "and so holds for static fields only; use shooting-scipy or collocation for time-varying "
                     "fields")
+        if problem.field.grid is not None:
+            return ("shooting-gekko cannot take a gridded field: Gekko's bspline is a model object tied to one "
+                    "variable, not an expression, and the reduced heading ODE needs c and grad c as expressions; "
+                    "use shooting-scipy or collocation")
         return None
 
     @classmethod

@@ -4,6 +4,7 @@
     python benchmarks/paper_readings.py run [--trials 5] [--workers 2] [--timeout 3600] [--out runs/readings]
         [--fields paper-static,paper-time-varying] [--only r1,r2] [--epochs N] [--dry-run]
     python benchmarks/paper_readings.py summary [--out runs/readings]
+    python benchmarks/paper_readings.py archive --to docs/results/<date>/readings [--out runs/readings]
     python benchmarks/paper_readings.py design
 
 The design lives here only.  Seven two-level factors (the six open choices, the third split into
@@ -22,13 +23,17 @@ field and reading the mean and sigma of the unweighted L1-L9 and of delta_paper 
 rows of finished trials beside Tables II/III, the success rate (ok and feasible), CPU s per solve,
 and the closeness to the paper: mean over the table's L1-L9 of |log10(our mean / paper mean)|
 (the least is marked); "10x" says whether L3, L4 and L7 are all within a factor 10 of the paper.
-Missing readings show as pending.  Writes OUT/summary.md.
+Missing readings show as pending.  Writes OUT/summary.md.  ``archive``: copies each run folder's
+rows and metadata (not its trajectories or checkpoints) to a folder kept in git, so a screen run over
+several sessions on different machines keeps its finished trials: ``summary --out`` reads such a
+folder, and copying it back to OUT lets ``run`` resume from it.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -218,6 +223,30 @@ def summary(args) -> int:
     return 0
 
 
+ARCHIVED = ("config.json", "problem.json", "pairs.json", "environment.json", "solvers.json", "results.jsonl")
+
+
+def archive(args) -> int:
+    """Copy the rows and metadata of every run folder under OUT to TO (finished trials only: the
+    journal of unfinished ones stays behind), then write TO/summary.md."""
+    out, to = Path(args.out), Path(args.to)
+    copied = 0
+    for field in FIELDS:
+        for name in readings():
+            src = out / field / name
+            if not RunStore(src).exists():
+                continue
+            dst = to / field / name
+            dst.mkdir(parents=True, exist_ok=True)
+            for f in ARCHIVED:
+                if (src / f).exists():
+                    shutil.copy2(src / f, dst / f)
+            copied += 1
+    print(f"paper_readings: archived {copied} run folders to {to}")
+    args.out = str(to)
+    return summary(args)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -230,14 +259,16 @@ def main(argv=None) -> int:
     r.add_argument("--epochs", type=int, default=0, help="override the epochs (tests; 0 = the paper's 10,000)")
     r.add_argument("--dry-run", action="store_true", help="print the commands only")
     s = sub.add_parser("summary", help="tabulate the finished run folders")
-    for p in (r, s):
+    a = sub.add_parser("archive", help="copy the rows of every run folder to a folder kept in git")
+    a.add_argument("--to", required=True)
+    for p in (r, s, a):
         p.add_argument("--out", default="runs/readings")
     sub.add_parser("design", help="print the design table")
     args = ap.parse_args(argv)
     if args.cmd == "design":
         print("\n".join(design_table()))
         return 0
-    return run(args) if args.cmd == "run" else summary(args)
+    return {"run": run, "summary": summary, "archive": archive}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -45,11 +45,17 @@ class TravelTime:
 
 
 def mean_field(field: Field) -> Field:
-    """The static field whose peak weights equal the time average of the time-varying ones (0.75 a0)."""
+    """The static field whose peak weights equal the time average of the time-varying ones (0.75 a0); a
+    gridded field's mean frame."""
     from dataclasses import replace
 
     if not field.time_varying:
         return field
+    if field.grid is not None:  # a gridded field: the mean of its frames
+        from mintex.gridfield import Grid
+
+        g = field.grid
+        return replace(field, kind="static", grid=Grid(g.x1, g.x2, g.values.mean(axis=0)))
     return replace(field, kind="static", scale=0.75 * field.scale)
 
 

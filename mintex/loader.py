@@ -18,10 +18,12 @@ import json
 from pathlib import Path
 from typing import Any
 
+from mintex.gridmaps import load_values
 from mintex.presets import field_preset, paper_problem
 from mintex.problem import Field, Problem, ProblemError
 
-MAX_FILE_BYTES = 2**20  # a problem with the most peaks allowed (MAX_PEAKS) is about 20 kB of JSON
+MAX_FILE_BYTES = 2**20  # a problem with the most peaks allowed (MAX_PEAKS) is about 20 kB of JSON; a large
+# gridded field keeps its values in a sibling file (mintex.gridmaps.MAX_VALUES_BYTES)
 # Integer literals longer than this are far beyond MAX_MAGNITUDE: they are kept by their order of
 # magnitude only (Python refuses to convert decimal strings of over 4300 digits at all).
 _LONG_INT_DIGITS = 400
@@ -82,13 +84,32 @@ def read_json(path: str | Path) -> Any:
     return parse_json(data, source)
 
 
-def problem_from_json(obj: Any, source: str | None = None) -> Problem:
-    """The problem of a parsed JSON value, a field preset name resolved; errors start with ``source``."""
+def _with_values_file(field: Any, folder: Path | None, source: str | None) -> Any:
+    """A gridded field object whose ``grid.values`` names a file: the file's array in its place (the
+    name is relative to ``folder``, the problem file's; text read without a file has no folder)."""
+    grid = field.get("grid") if isinstance(field, dict) else None
+    if not (isinstance(grid, dict) and isinstance(grid.get("values"), str)):
+        return field
+    if folder is None:
+        return field  # Field.from_json says a file name needs a problem file
+    name = grid["values"]
+    path = Path(name)
+    if path.is_absolute() or ".." in path.parts:
+        raise ProblemError(f"field.grid.values = {json.dumps(name)}: must be a path inside the problem "
+                           "file's folder")
+    values = load_values(folder / path, source or "problem")
+    return {**field, "grid": {**grid, "values": values}}
+
+
+def problem_from_json(obj: Any, source: str | None = None, folder: Path | None = None) -> Problem:
+    """The problem of a parsed JSON value, a field preset name resolved and a grid's values file (named
+    relative to ``folder``) read; errors start with ``source``."""
     try:
         if not isinstance(obj, dict):
             raise _not_an_object(obj, "a problem")
         if isinstance(obj.get("field"), str):
             obj = {**obj, "field": field_preset(obj["field"], "field").to_json()}
+        obj = {**obj, "field": _with_values_file(obj.get("field"), folder, source)} if "field" in obj else obj
         return Problem.from_json(obj)
     except ProblemError as exc:
         raise _prefixed(source, exc) from None
@@ -101,7 +122,7 @@ def loads_problem(text: str | bytes, source: str | None = None) -> Problem:
 
 def load_problem(path: str | Path) -> Problem:
     """The problem of a JSON file; every failure is a ProblemError that starts with the file name."""
-    return problem_from_json(read_json(path), _source(path))
+    return problem_from_json(read_json(path), _source(path), Path(path).parent)
 
 
 def load_field_spec(spec: str, flag: str = "--field") -> tuple[Problem, str]:
@@ -116,13 +137,14 @@ def load_field_spec(spec: str, flag: str = "--field") -> tuple[Problem, str]:
     source = _source(path)
     try:
         obj = read_json(path)
-        if isinstance(obj, dict) and "field" not in obj and ("kind" in obj or "rbf" in obj):
+        if isinstance(obj, dict) and "field" not in obj and ("kind" in obj or "rbf" in obj or "grid" in obj):
             try:
-                return paper_problem(Field.from_json(obj, "field")), path.stem
+                field = _with_values_file(obj, path.parent, source)
+                return paper_problem(Field.from_json(field, "field")), path.stem
             except ProblemError as exc:
                 raise _prefixed(source, exc) from None
         if not isinstance(obj, dict):
             raise _prefixed(source, _not_an_object(obj, "a problem or a field"))
-        return problem_from_json(obj, source), path.stem
+        return problem_from_json(obj, source, path.parent), path.stem
     except ProblemError as exc:
         raise ProblemError(f"{flag} {exc}") from None

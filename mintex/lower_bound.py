@@ -76,6 +76,8 @@ def triangle_rates(problem: Problem, g1: np.ndarray, g2: np.ndarray, c: np.ndarr
     of ||Hess c|| on it and R = d / 2 its circumradius (d the square's diagonal; the square's
     circumscribed disc holds both of its triangles); so c >= (least vertex value) - M d^2 / 8, and
     never below the field's floor."""
+    if problem.field.grid is not None:
+        return np.broadcast_to(grid_square_rates(problem, g1, g2), (4, g2.size - 1, g1.size - 1))
     h1, h2 = g1[1] - g1[0], g2[1] - g2[0]
     q1, q2 = np.meshgrid(0.5 * (g1[1:] + g1[:-1]), 0.5 * (g2[1:] + g2[:-1]))
     slack = hessian_bound(problem.field, q1, q2, 0.5 * np.hypot(h1, h2)) * (h1 * h1 + h2 * h2) / 8.0
@@ -84,6 +86,33 @@ def triangle_rates(problem: Problem, g1: np.ndarray, g2: np.ndarray, c: np.ndarr
     corners = ((cA, cB, cC), (cD, cC, cB), (cA, cB, cD), (cA, cC, cD))
     return np.stack([(problem.lam + np.maximum(np.minimum(np.minimum(x, y), z) - slack, floor))
                      / problem.speed for x, y, z in corners])
+
+
+def grid_square_rates(problem: Problem, g1: np.ndarray, g2: np.ndarray) -> np.ndarray:
+    """(n2-1, n1-1): a lower bound of (lam + c)/v on each square of the grid (g1, g2) for a gridded
+    field c = base + scale s.  On a cell of the data grid the spline s is a convex combination of the
+    16 coefficients of the B-splines that do not vanish there (convex hull property), so s is at
+    least their least one (their largest, when scale < 0); a square takes the least such bound over
+    the data cells it meets, its coordinates clamped to the data rectangle as the field is."""
+    f = problem.field
+    sp = f.grid.spline
+    block = np.lib.stride_tricks.sliding_window_view(sp.coef, (4, 4))  # (n2-1, n1-1, 4, 4): one per data cell
+    cell = f.scale * (block.min(axis=(-1, -2)) if f.scale >= 0 else block.max(axis=(-1, -2)))
+    ranges = []
+    for g, (lo, hi), knots in ((g1, f.grid.x1, sp.knots[0]), (g2, f.grid.x2, sp.knots[1])):
+        inner = knots[3:-3]  # the data nodes: cell k is [inner[k], inner[k+1]]
+        a, b = np.clip(g[:-1], lo, hi), np.clip(g[1:], lo, hi)
+        first = np.clip(np.searchsorted(inner, a, side="right") - 1, 0, inner.size - 2)
+        last = np.clip(np.searchsorted(inner, b, side="left") - 1, 0, inner.size - 2)
+        ranges.append((first, np.maximum(last, first)))
+    (f1, l1), (f2, l2) = ranges
+    best = np.full((g2.size - 1, g1.size - 1), np.inf)
+    for a in range(int((l1 - f1).max()) + 1):
+        i = np.minimum(f1 + a, l1)
+        for b in range(int((l2 - f2).max()) + 1):
+            j = np.minimum(f2 + b, l2)
+            best = np.minimum(best, cell[np.ix_(j, i)])
+    return np.maximum(problem.lam + f.base + best, 0.0) / problem.speed  # lam + c > 0: 0 is below it
 
 
 def _ratio(gx, gy, rate):

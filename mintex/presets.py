@@ -11,6 +11,10 @@ file, ``--field <name>`` on the command line; :mod:`mintex.loader` resolves the 
   peaks; a0 ~ U(0.2, 2.0); centers ~ U(-12, 12)^2; sigma_x, sigma_y ~ U(0.5, 3.5);
   rotation theta ~ U(0, pi); Lambda = R(theta) diag(1/sigma_x^2, 1/sigma_y^2) R(theta)^T;
   base 1, scale 5. The same seed always gives the same field.
+- gridded fields (:mod:`mintex.gridmaps`): ``grid:<field>@N`` (any preset above sampled on an
+  N x N grid of [-22.5, 22.5]^2, the workspace grown as the unconstrained solvers grow it;
+  time-varying: 41 frames over [0, 8] s), ``random-grid:SEED`` /
+  ``random-grid-tv:SEED`` (smoothed noise with ridges) and ``radar`` (the example map of radar sites).
 """
 
 from __future__ import annotations
@@ -23,7 +27,8 @@ import numpy as np
 
 from mintex.problem import RBF, Field, Problem, ProblemError
 
-FIELD_PRESETS = ("paper-static", "paper-time-varying", "random:SEED", "random-tv:SEED")
+FIELD_PRESETS = ("paper-static", "paper-time-varying", "random:SEED", "random-tv:SEED", "random-grid:SEED",
+                 "random-grid-tv:SEED", "radar", "grid:<field>@N")
 
 
 def data_json(name: str) -> dict:
@@ -61,6 +66,13 @@ def random_field(seed: int, kind: str = "static") -> Field:
 
 
 def field_preset(name: str, key: str = "field") -> Field:
+    from mintex import gridmaps
+
+    gridded = gridmaps.grid_preset(name, key, field_preset)
+    if gridded is not None:
+        return gridded
+    if name == "radar":
+        return gridmaps.radar_map()
     if name == "paper-static":
         return paper_field("static")
     if name == "paper-time-varying":

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from mintex import threat
+from mintex.gridfield import Grid, GridError, grid_from_json
 
 FIELD_KINDS = ("static", "time_varying")
 # Peak-amplitude multiplier range of the time-varying form (a0/2)(1.5 + cos(a0 t)) / a0.
@@ -127,8 +128,9 @@ class RBF:
 class Field:
     """A threat field c(x, t) = base + scale * sum_i w_i(t) a0_i exp(-1/2 (x-a_i)^T L_i (x-a_i)).
 
-    Static: w_i = 1.  Time-varying: w_i(t) = (1.5 + cos(a0_i t)) / 2.  Evaluation
-    (value, gradient, time derivative) lives in :mod:`mintex.threat`, written once
+    Static: w_i = 1.  Time-varying: w_i(t) = (1.5 + cos(a0_i t)) / 2.  Or, with ``grid`` (and no
+    peaks), c = base + scale * s(x, t), s the spline of the grid's values (:mod:`mintex.gridfield`).
+    Evaluation (value, gradient, time derivative) lives in :mod:`mintex.threat`, written once
     for numpy, torch and CasADi; the methods here are numpy conveniences.
     """
 
@@ -136,6 +138,15 @@ class Field:
     rbf: tuple[RBF, ...]
     base: float = 1.0
     scale: float = 5.0
+    grid: Grid | None = None
+
+    @property
+    def level(self) -> float:
+        """The threat level solvers scale by (their unit of lam + c): ``base`` for peaks (the flat
+        field), base + scale * the mean grid value for a gridded field."""
+        if self.grid is None:
+            return self.base
+        return self.base + self.scale * float(self.grid.values.mean())
 
     @property
     def time_varying(self) -> bool:
@@ -151,7 +162,12 @@ class Field:
         }
 
     def lower_bound(self) -> float:
-        """A guaranteed lower bound of c over space and time."""
+        """A guaranteed lower bound of c over space and time (a grid's: the least coefficient of its
+        spline on refined knots, :meth:`mintex.gridfield.Spline.refined_min`)."""
+        if self.grid is not None:
+            if self.scale >= 0:
+                return self.base + self.scale * self.grid.spline.refined_min()
+            return self.base + self.scale * float(self.grid.spline.coef.max())
         amp = TV_AMPLITUDE_RANGE[1] if self.time_varying else 1.0
         return self.base + sum(min(0.0, self.scale * r.a0) * amp for r in self.rbf)
 
@@ -168,12 +184,25 @@ class Field:
         return threat.time_derivative(self, x[..., 0], x[..., 1], t)
 
     def to_json(self) -> dict:
+        if self.grid is not None:
+            return {"kind": self.kind, "base": self.base, "scale": self.scale, "grid": self.grid.to_json()}
         return {"kind": self.kind, "base": self.base, "scale": self.scale,
                 "rbf": [r.to_json() for r in self.rbf]}
 
     @staticmethod
     def from_json(obj: Any, key: str = "field") -> Field:
         """The field of a JSON object (a preset name is resolved by :mod:`mintex.loader`)."""
+        if isinstance(obj, dict) and "grid" in obj and "rbf" not in obj:
+            _keys(obj, key, {"kind", "grid"}, {"base", "scale"})
+            kind = obj["kind"]
+            if kind not in FIELD_KINDS:
+                raise ProblemError(f"{key}.kind = {_fmt(kind)}: must be one of {', '.join(FIELD_KINDS)}")
+            try:
+                grid = grid_from_json(obj["grid"], f"{key}.grid", kind == "time_varying")
+            except GridError as exc:
+                raise ProblemError(str(exc)) from None
+            return Field(kind, (), _number(obj.get("base", 0.0), f"{key}.base"),
+                         _number(obj.get("scale", 1.0), f"{key}.scale"), grid)
         _keys(obj, key, {"kind", "rbf"}, {"base", "scale"})
         kind = obj["kind"]
         if kind not in FIELD_KINDS:
@@ -210,6 +239,8 @@ class Problem:
     def __post_init__(self) -> None:
         if not isinstance(self.box_constraint, bool):
             raise ProblemError(f"box_constraint = {_fmt(self.box_constraint)}: expected true or false")
+        if self.field.grid is not None:
+            self._check_grid()
         if self.lam + self.field.lower_bound() <= 0:
             raise ProblemError(
                 f"lam = {self.lam}: lam + (lower bound of the field) must be > 0, "
@@ -223,22 +254,41 @@ class Problem:
             raise ProblemError(f"goal = {list(self.goal)}: equals start")
         self._check_scales()
 
+    def _check_grid(self) -> None:
+        """A gridded field's rectangle covers the workspace and lam + c > 0 everywhere (shown by the
+        spline's least coefficient: the convex hull property)."""
+        g = self.field.grid
+        for name, (lo, hi), (a, b) in (("x1", g.x1, self.workspace[0]), ("x2", g.x2, self.workspace[1])):
+            if lo > a or hi < b:
+                raise ProblemError(f"field.grid.{name} = {[lo, hi]}: does not cover the workspace's {[a, b]}")
+        low = self.lam + self.field.lower_bound()
+        if not low > 0:
+            raise ProblemError(f"field.grid.values: lam + c can reach {low:.4g} <= 0 (by the spline's "
+                               "coefficients); the cost per metre must stay positive")
+
     def _check_scales(self) -> None:
         """ProblemError unless every scale the physics forms is at most MAX_MAGNITUDE (so none overflows)."""
         f = self.field
-        amp = TV_AMPLITUDE_RANGE[1] if f.time_varying else 1.0
-        weights = [abs(f.scale * r.a0) * amp for r in f.rbf]  # largest |scale * w_i(t)|
-        c_max = abs(f.base) + sum(weights)
+        if f.grid is not None:  # bounds: the coefficients of the spline and its derivatives
+            sp = f.grid.spline
+            big = {o: abs(f.scale) * float(np.abs(sp.part(o)[2]).max())
+                   for o in ((0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1)) if o[2] == 0 or f.time_varying}
+            c_max = abs(f.base) + big[0, 0, 0]
+            grad, rate = big[1, 0, 0] + big[0, 1, 0], big.get((0, 0, 1), 0.0)
+        else:
+            amp = TV_AMPLITUDE_RANGE[1] if f.time_varying else 1.0
+            weights = [abs(f.scale * r.a0) * amp for r in f.rbf]  # largest |scale * w_i(t)|
+            c_max = abs(f.base) + sum(weights)
+            # |grad exp(-q/2)| <= sqrt(largest eigenvalue of Lambda) <= sqrt(trace Lambda)
+            grad = sum(w * math.sqrt(abs(r.Lambda[0][0]) + abs(r.Lambda[1][1])) for w, r in zip(weights, f.rbf))
+            rate = sum(w * abs(r.a0) for w, r in zip(weights, f.rbf)) if f.time_varying else 0.0
         diagonal = math.hypot(*(hi - lo for lo, hi in self.workspace))
         crossing = diagonal / self.speed if self.speed > 0 else math.inf
         scales = [
             ("workspace", "its diagonal", diagonal),
             ("field", "the threat, |base| + sum |scale*a0|,", c_max),
-            # |grad exp(-q/2)| <= sqrt(largest eigenvalue of Lambda) <= sqrt(trace Lambda)
-            ("field", "the threat gradient", sum(w * math.sqrt(abs(r.Lambda[0][0]) + abs(r.Lambda[1][1]))
-                                                 for w, r in zip(weights, f.rbf))),
-            ("field", "the threat rate dc/dt", sum(w * abs(r.a0) for w, r in zip(weights, f.rbf))
-             if f.time_varying else 0.0),
+            ("field", "the threat gradient", grad),
+            ("field", "the threat rate dc/dt", rate),
             ("speed", "the time to cross the workspace diagonal", crossing),
             ("speed", "the cost to cross the workspace diagonal, (lam + max c) * diagonal / speed,",
              (self.lam + c_max) * crossing),

@@ -118,7 +118,10 @@ def rescaled(problem: Problem, length: float, time: float = 1.0, rate: float = 1
     tv = f.time_varying
     peaks = tuple(RBF(r.a0 / time if tv else r.a0, _times(r.center, length),
                       _matrix(np.asarray(r.Lambda) / (length * length))) for r in f.rbf)
-    field = Field(f.kind, peaks, f.base * rate, f.scale * rate * (time if tv else 1.0))
+    if f.grid is not None:  # c = base + scale s(x, t): the values keep, the axes and frame times scale
+        field = Field(f.kind, (), f.base * rate, f.scale * rate, f.grid.scaled(length, time))
+    else:
+        field = Field(f.kind, peaks, f.base * rate, f.scale * rate * (time if tv else 1.0))
     return Problem(tuple(_times(w, length) for w in problem.workspace), problem.speed * length / time,
                    problem.lam * rate, field, _times(problem.start, length), _times(problem.goal, length),
                    problem.box_constraint)
@@ -183,7 +186,8 @@ def _linear_map(problem: Problem, point, matrix: np.ndarray, box) -> Problem:
     f = problem.field
     peaks = tuple(RBF(r.a0, point(r.center), _matrix(matrix @ np.asarray(r.Lambda) @ matrix.T))
                   for r in f.rbf)
-    return Problem(box(problem.workspace), problem.speed, problem.lam, dataclasses.replace(f, rbf=peaks),
+    field = dataclasses.replace(f, rbf=peaks, grid=None if f.grid is None else f.grid.mapped(matrix))
+    return Problem(box(problem.workspace), problem.speed, problem.lam, field,
                    point(problem.start), point(problem.goal), problem.box_constraint)
 
 

@@ -12,7 +12,8 @@ backends evaluate literally the same expression (:func:`_peak`) and cannot drift
 apart.  Torch inputs evaluate every peak at once on a trailing peak axis; numpy,
 CasADi and Gekko inputs loop over the peaks.  :func:`derivatives` gives c, its
 gradient and dc/dt in one pass; :func:`second_derivatives` (numpy) adds the Hessian and the
-time derivatives of the gradient.
+time derivatives of the gradient.  A gridded field (``field.grid``, :mod:`mintex.gridfield`) is
+base + scale * its spline, on numpy, torch and CasADi MX inputs alike (no Gekko form).
 """
 
 from __future__ import annotations
@@ -98,7 +99,7 @@ def _stacked(field: Field, x1, x2, t):
 
 
 def _torch_input(field: Field, *values) -> bool:
-    return bool(field.rbf) and getattr(_backend(*values), "__name__", "") == "torch"
+    return field.grid is None and bool(field.rbf) and getattr(_backend(*values), "__name__", "") == "torch"
 
 
 def _sum_value(field: Field, w, g):
@@ -111,8 +112,20 @@ def _sum_gradient(w, g, d1, d2, lam):
     return -(wg * (l11 * d1 + l12 * d2)).sum(-1), -(wg * (l12 * d1 + l22 * d2)).sum(-1)
 
 
+def _grid_part(field: Field, x1, x2, t, order):
+    """base (order 0) + scale * the spline's derivative of ``order`` for a gridded field."""
+    sp = field.grid.spline
+    if type(x1).__module__.startswith("gekko") or type(x2).__module__.startswith("gekko"):
+        raise TypeError("gridded fields have no Gekko form")
+    is_casadi = any(type(v).__module__.startswith("casadi") for v in (x1, x2, t))
+    s = sp.casadi(x1, x2, t, order) if is_casadi else sp.evaluate(x1, x2, t, order)
+    return field.scale * s + (field.base if not any(order) else 0.0)
+
+
 def value(field: Field, x1, x2, t=0.0):
     """c(x, t)."""
+    if field.grid is not None:
+        return _grid_part(field, x1, x2, t, (0, 0, 0))
     if _torch_input(field, x1, x2, t):
         w, _, g, *_ = _stacked(field, x1, x2, t)
         return _sum_value(field, w, g)
@@ -124,6 +137,8 @@ def value(field: Field, x1, x2, t=0.0):
 
 def gradient(field: Field, x1, x2, t=0.0):
     """(dc/dx1, dc/dx2) at (x, t)."""
+    if field.grid is not None:
+        return _grid_part(field, x1, x2, t, (1, 0, 0)), _grid_part(field, x1, x2, t, (0, 1, 0))
     if _torch_input(field, x1, x2, t):
         w, _, g, d1, d2, lam = _stacked(field, x1, x2, t)
         return _sum_gradient(w, g, d1, d2, lam)
@@ -137,6 +152,8 @@ def gradient(field: Field, x1, x2, t=0.0):
 
 def time_derivative(field: Field, x1, x2, t=0.0):
     """dc/dt at (x, t); identically zero for static fields."""
+    if field.grid is not None:
+        return _grid_part(field, x1, x2, t, (0, 0, 1))
     total = 0.0 * x1 + 0.0 * x2
     if not field.time_varying:
         return total
@@ -150,7 +167,7 @@ def time_derivative(field: Field, x1, x2, t=0.0):
 
 def derivatives(field: Field, x1, x2, t=0.0):
     """(c, dc/dx1, dc/dx2, dc/dt) in one pass over the peaks (the PINN losses need all four)."""
-    if not _torch_input(field, x1, x2, t):
+    if field.grid is not None or not _torch_input(field, x1, x2, t):
         return (value(field, x1, x2, t), *gradient(field, x1, x2, t), time_derivative(field, x1, x2, t))
     w, dw, g, d1, d2, lam = _stacked(field, x1, x2, t)
     c = _sum_value(field, w, g)
@@ -162,7 +179,13 @@ def second_derivatives(field: Field, x1, x2, t=0.0):
     """Numpy only, per point (x1, x2 arrays (N,); t an array (N,) or a scalar): c, its gradient
     (c1, c2), its Hessian (c11, c12, c22), ct, (ct1, ct2) and ctt, all peaks at once (the Jacobians of
     the PMP residuals need the Hessian; the formula is :func:`_peak`'s, differentiated by hand and
-    tested against :func:`gradient` and finite differences)."""
+    tested against :func:`gradient` and finite differences; a gridded field's from its spline)."""
+    if field.grid is not None:
+        d = {o: _grid_part(field, x1, x2, t, o) for o in
+             ((0, 0, 0), (1, 0, 0), (0, 1, 0), (2, 0, 0), (1, 1, 0), (0, 2, 0), (0, 0, 1), (1, 0, 1), (0, 1, 1),
+              (0, 0, 2))}
+        return (d[0, 0, 0], (d[1, 0, 0], d[0, 1, 0]), (d[2, 0, 0], d[1, 1, 0], d[0, 2, 0]), d[0, 0, 1],
+                (d[1, 0, 1], d[0, 1, 1]), d[0, 0, 2])
     arr = field.arrays
     a0, ctr, lam = arr["a0"], arr["center"], arr["Lambda"]
     d1, d2 = x1[:, None] - ctr[:, 0], x2[:, None] - ctr[:, 1]  # (N, K)

@@ -91,6 +91,27 @@ def test_summary_reads_a_partial_screen(tmp_path, capsys):
     assert "| 0/5 |" in next(s for s in tv.splitlines() if s.startswith("| r2 |"))
 
 
+def test_archive_keeps_rows_and_metadata_only_and_summarizes_the_same(tmp_path, capsys):
+    src = tmp_path / "runs" / "paper-static" / "r3"
+    (src / "trajectories" / "trial_0000").mkdir(parents=True)
+    (src / "trajectories" / "trial_0000" / "pinn@paper.npz").write_bytes(b"npz")
+    for name in pr.ARCHIVED:
+        (src / name).write_text(json.dumps({"trials": 5}) if name == "config.json" else "{}")
+    (src / "results.jsonl").write_text(json.dumps(_row(0, "pinn:paper")) + "\n")
+    (src / "checkpoints.jsonl").write_text("{}\n")
+    (src / "pending.jsonl").write_text("{}\n")
+    assert pr.main(["summary", "--out", str(tmp_path / "runs")]) == 0
+    before = capsys.readouterr().out
+    assert pr.main(["archive", "--out", str(tmp_path / "runs"), "--to", str(tmp_path / "kept")]) == 0
+    after = capsys.readouterr().out
+    kept = tmp_path / "kept" / "paper-static" / "r3"
+    assert sorted(p.name for p in kept.iterdir()) == sorted(pr.ARCHIVED)
+    assert (kept / "results.jsonl").read_text() == (src / "results.jsonl").read_text()
+    assert after.splitlines()[0].startswith("paper_readings: archived 1 run folders")
+    assert after.split("\n", 1)[1].strip() == before.strip()
+    assert (tmp_path / "kept" / "summary.md").exists()
+
+
 def test_new_paper_options_are_checked():
     assert annealed_terms("all") is None and annealed_terms("L8,L9") == ["L8", "L9"]
     assert annealed_terms("L1-L9") == [f"L{k}" for k in range(1, 10)]

@@ -100,7 +100,8 @@ def test_a_failed_polish_returns_the_pinns_own_answer_and_says_so(polish, option
     assert out.message.startswith("the PINN's answer") and "did not converge" in out.message
     alone = solver("pinn", TIME_VARYING, "smoke").run(TIME_VARYING)
     assert np.array_equal(out.trajectory.x, alone.trajectory.x)
-    off = solver("pinn-shooting", TIME_VARYING, "smoke", polish=polish, fallback=False, **options).run(TIME_VARYING)
+    off = solver("pinn-shooting", TIME_VARYING, "smoke", polish=polish, fallback=False, **options)
+    off = off.run(TIME_VARYING)
     assert off.status == "failed" and off.trajectory is None and "did not converge" in off.message
 
 

@@ -5,7 +5,7 @@ in [0, 1], with tf an unknown parameter:
 
     dx/dtau = tf v u,  u = -p / |p|   (psi = atan2(-p2, -p1), stationarity: dH/dpsi = 0)
     dp/dtau = -tf grad c(x, tau tf)
-    x(0) = start,  x(1) = goal,  H(1) = (lam + c(goal, tf) - v |p(1)|) / (lam + base) = 0
+    x(0) = start,  x(1) = goal,  H(1) = (lam + c(goal, tf) - v |p(1)|) / (lam + level) = 0
 
 (4 + 1 conditions for 4 states and 1 parameter; H(tf) = 0 is free final time's transversality, and
 on static fields H stays 0 along any solution).  The guess is a trajectory's x, p and tf on its own
@@ -56,7 +56,7 @@ def polish_bvp(problem: Problem, guess: Trajectory, *, nodes: int = 101, tol: fl
     if guess.p is None:
         return BvpResult(False, "the guess has no co-states")
     f, v, lam = problem.field, problem.speed, problem.lam
-    h_unit = lam + f.base  # H is scaled by the flat field's running cost
+    h_unit = lam + f.level  # H is scaled by the field's level of running cost
     tf0 = float(guess.tf)
     tau0 = np.linspace(0.0, 1.0, max(int(nodes), 3))
     t0 = tau0 * tf0

@@ -27,11 +27,18 @@ from mintex.pmp import analytic_costate, costate_rhs, heading_rhs
 from mintex.problem import Problem
 
 
+def _symbol(problem: Problem):
+    """SX symbols (scalar expressions, fastest), or MX for a gridded field (its casadi.bspline nodes)."""
+    import casadi as ca
+
+    return ca.MX.sym if problem.field.grid is not None else ca.SX.sym
+
+
 def compile_static_rhs(problem: Problem):
     """CasADi function y (4,) -> y' (4,) for y = (x1, x2, psi, J)."""
     import casadi as ca
 
-    y = ca.SX.sym("y", 4)
+    y = _symbol(problem)("y", 4)
     return ca.Function("mintex_heading_rhs", [y], [ca.vertcat(*heading_rhs(problem, y[0], y[1], y[2]))])
 
 
@@ -39,7 +46,7 @@ def compile_costate_rhs(problem: Problem):
     """CasADi function (t, y) (6,) -> y' (5,) for y = (x1, x2, p1, p2, J)."""
     import casadi as ca
 
-    z = ca.SX.sym("z", 6)
+    z = _symbol(problem)("z", 6)
     rhs = costate_rhs(problem, z[0], z[1], z[2], z[3], z[4])
     return ca.Function("mintex_costate_rhs", [z], [ca.vertcat(*rhs)])
 

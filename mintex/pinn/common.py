@@ -223,7 +223,7 @@ class ExactBCModel(nn.Module):
         self.d = (problem.xf[0] - problem.x0[0], problem.xf[1] - problem.x0[1])
         self.scale = math.hypot(*self.d)  # S: bulges in units of the start-goal distance
         self.psi_line = math.atan2(self.d[1], self.d[0])
-        self.p_unit = (problem.lam + problem.field.base) / problem.speed  # |p| on a flat field
+        self.p_unit = (problem.lam + problem.field.level) / problem.speed  # |p| on a flat field
         self.xnet = mlp(1, 2, width, depth, activation)
         self.polar = polar  # co-state as -rho (cos psi, sin psi): dH/dpsi = 0 (L7) by construction
         self.hnet = mlp(1, 2 if polar else 3, width, depth, activation)

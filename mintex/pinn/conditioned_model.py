@@ -163,7 +163,7 @@ def loss_terms(model, problem: Problem, x0, xf, tau, cfg):
     else:  # parametrization-free: no gain from violating the kinematics
         speed = (q["dx1"] ** 2 + q["dx2"] ** 2).sqrt()
         cost = (running * speed).mean(-1) / problem.speed
-    c_ref = problem.lam + problem.field.base
+    c_ref = problem.lam + problem.field.level
     cost_n = cost / (c_ref * dist / problem.speed)
     kin = (terms["L3"] + terms["L4"]) / problem.speed ** 2
     ham = (terms["L1"] + terms["L7"]) / c_ref ** 2

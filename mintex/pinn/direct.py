@@ -111,7 +111,7 @@ def _path_stage(problem, cfg, models, tau_all, history, t0):
         s = 2 * tau - 1
         target = detour_offsets(m0, shapes, s)  # (K, N, 2)
         fit(params, lambda: stack(s, torch.ones_like(s))[0], target, cfg.fit_iters)
-    j_line = m0.scale * (problem.lam + problem.field.base) / problem.speed
+    j_line = m0.scale * (problem.lam + problem.field.level) / problem.speed
 
     def paths(tau=tau):
         x, dx = m0.path_from(tau, *stack(2 * tau - 1, torch.full_like(tau, 2.0)))  # (K, N, 2), ds/dtau = 2
@@ -151,7 +151,7 @@ def _path_answer(problem, model, n):
 def _refine_path(problem, cfg, model, tau, history, t0, on_eval=None):
     """L-BFGS on exposure + uniformity for one model's path; returns iterations."""
     params = list(model.xnet.parameters())
-    j_line = model.scale * (problem.lam + problem.field.base) / problem.speed
+    j_line = model.scale * (problem.lam + problem.field.level) / problem.speed
 
     def refine_loss():
         x, dx = model.position_rate(tau)

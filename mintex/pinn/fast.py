@@ -100,7 +100,7 @@ def _stage_value(values, i, default=1.0):
 
 def _scales(problem: Problem):
     s = problem.distance
-    P = problem.lam + problem.field.base
+    P = problem.lam + problem.field.level
     return {"v2": problem.speed ** 2, "P2": P ** 2, "G2": (P / s) ** 2, "D2": (P * problem.speed / s) ** 2,
             "J": s * P / problem.speed}
 
