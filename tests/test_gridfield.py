@@ -218,17 +218,18 @@ def test_an_arbitrary_value_anywhere_in_a_grid_raises_only_problem_error(path, v
 
 # ----------------------------------------------------------------- solvers on gridded fields
 def test_collocation_and_reference_give_the_analytic_cost_on_the_sampled_paper_field():
+    """The analytic optimum is collocation's on the peaks (reference agrees with it to 1e-6 there:
+    tests/test_box_constraint.py)."""
     analytic = paper_problem("paper-static").with_box_constraint(False)
     gridded = paper_problem(field_preset("grid:paper-static@181")).with_box_constraint(False)
-    costs = {}
+    best = score(analytic, solvers.get("collocation")(analytic, None, {}).run(analytic)).cost
     for name in ("collocation", "reference"):
-        for label, prob in (("analytic", analytic), ("grid", gridded)):
-            out = solvers.get(name)(prob, None, {}).run(prob)
-            ev = score(prob, out)
-            assert out.status == "ok" and ev.feasible, (name, label, out.message)
-            costs[name, label] = ev.cost
-    for name in ("collocation", "reference"):
-        assert abs(costs[name, "grid"] - costs[name, "analytic"]) <= 1e-3 * costs[name, "analytic"]
+        out = solvers.get(name)(gridded, None, {}).run(gridded)
+        ev = score(gridded, out)
+        assert out.status == "ok" and ev.feasible, (name, out.message)
+        assert abs(ev.cost - best) <= 1e-3 * best, name
+        if name == "reference":
+            assert out.info["lower_bound"] <= ev.cost
 
 
 def test_collocation_gives_the_analytic_cost_on_the_sampled_time_varying_field():

@@ -251,6 +251,9 @@ def test_keep_best_returns_the_cheapest_feasible_replay_and_never_an_untrained_f
     # Nothing feasible but the fit: the final answer stays.
     traj, info = keep_best(prob, bent, [Checkpoint(0.1, line, "fit")])
     assert traj is bent and info["kept"] == "final"
-    # A feasible final answer that is the cheapest stays the answer.
+    # A feasible final answer that is the cheapest stays the answer, and so does one that ties.
     traj, info = keep_best(prob, line, [Checkpoint(0.2, bent, "refine")])
+    assert traj is line and info["kept"] == "final"
+    twin = Trajectory(line.t, line.x, line.psi)
+    traj, info = keep_best(prob, line, [Checkpoint(0.2, twin, "refine")])
     assert traj is line and info["kept"] == "final"

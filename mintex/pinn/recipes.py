@@ -100,21 +100,24 @@ def train(problem: Problem, preset: str, cfg, method: str = "pinn") -> TrainResu
 
 
 UNTRAINED = ("fit",)  # checkpoint labels of nets not yet trained by the PMP loss (mintex.pinn.fast)
+TIE = 1e-6  # relative: within it of a later answer's cost an earlier one is no cheaper (the later one has
+#   trained longer, so its PMP residuals are smaller; the evaluator's cost is accurate to about this)
 
 
 def keep_best(problem: Problem, final: Trajectory, checkpoints) -> tuple[Trajectory, dict]:
     """The cheapest answer among the checkpoints and the final one whose replay is feasible (the
     evaluator's :func:`~mintex.evaluate.replay_check` at its default tolerance; its credited cost
-    decides); the final answer when none is.  Checkpoints made before the PMP loss trained anything
-    (``UNTRAINED``: the fit to the initial guesses) are not candidates, so the answer is always a
-    network trained by that loss.  Returns (trajectory, info): ``kept`` (the checkpoint's
-    label or "final") and ``replays`` ([label, feasible, credited cost] per answer tried)."""
+    decides; within a relative ``TIE`` the later answer stands); the final answer when none is.
+    Checkpoints made before the PMP loss trained anything (``UNTRAINED``: the fit to the initial
+    guesses) are not candidates, so the answer is always a network trained by that loss.  Returns
+    (trajectory, info): ``kept`` (the checkpoint's label or "final") and ``replays`` ([label,
+    feasible, credited cost] per answer tried)."""
     tried = [(c.label, c.trajectory) for c in checkpoints if c.label not in UNTRAINED] + [("final", final)]
     replays, best = [], ("final", final, float("inf"))
-    for label, traj in tried:
+    for label, traj in reversed(tried):  # latest first: an earlier answer must be cheaper by more than TIE
         ev = replay_check(problem, traj)
         cost = ev.credited_cost
         replays.append([label, ev.feasible, cost])
-        if ev.feasible and cost < best[2]:
+        if ev.feasible and cost < best[2] * (1.0 - TIE):
             best = (label, traj, cost)
-    return best[1], {"kept": best[0], "replays": replays}
+    return best[1], {"kept": best[0], "replays": replays[::-1]}
