@@ -1,7 +1,7 @@
 """Write the example gridded threat map: examples/radar.json and its values file examples/radar.npy.
 
 Four radar sites on the paper's 30 m workspace, each with the radar equation's 1/r^4 detection power
-(capped near the site, faded to 0 at its range), summed, over a floor of 0.2 (mintex.gridmaps.radar_map;
+(saturating near the site, faded to 0 at its range), summed, over a floor of 1 (mintex.gridmaps.radar_map;
 no downloaded data).  The problem file names the values file relative to itself:
 
     python examples/make_radar.py
@@ -24,7 +24,7 @@ def main() -> None:
     field = radar_map()
     np.save(here / "radar.npy", field.grid.values)
     problem = {
-        "workspace": [[-15.0, 15.0], [-15.0, 15.0]], "speed": 10.0, "lam": 1.0,
+        "workspace": [[-15.0, 15.0], [-15.0, 15.0]], "speed": 10.0, "lam": 0.0,
         "field": {"kind": "static", "base": field.base, "scale": field.scale,
                   "grid": {"x1": list(field.grid.x1), "x2": list(field.grid.x2), "values": "radar.npy"}},
         "start": [-13.0, -2.0], "goal": [13.0, 3.0],

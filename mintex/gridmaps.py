@@ -111,21 +111,22 @@ def random_grid(seed: int, time_varying: bool = False, n: int = 61):
 RADARS = ((-8.0, 6.0, 9.0, 4.0), (6.0, 8.0, 7.0, 3.0), (2.0, -7.0, 10.0, 5.0), (-10.0, -9.0, 6.0, 2.5))
 
 
-def radar_map(n: int = 121, sites=RADARS, floor: float = 0.2):
-    """Radar coverage on the paper's workspace: per site, the detection power p (R/r)^4 of the radar
-    equation (received power falls as 1/r^4), capped at p inside 0.5 R and faded smoothly to 0 at
-    R (a smoothstep over [0.8 R, R]), summed over the sites, plus a ``floor`` everywhere.  A static
-    n x n grid over [-15, 15]^2, base 0, scale 1."""
+def radar_map(n: int = 121, sites=RADARS, floor: float = 1.0):
+    """Radar coverage on the paper's workspace: per site, the detection power of the radar equation
+    (received power falls as 1/r^4), p / (1 + (r / (R/2))^4) (about p within R/2 of the site, p (R/2r)^4
+    beyond), faded smoothly to 0 at the range R (the quintic smoothstep over [0.6 R, R]: continuous
+    second derivatives), summed over the sites, plus a ``floor`` everywhere (1, as the paper's base).
+    A static n x n grid over [-15, 15]^2, base 0, scale 1."""
     from mintex.problem import Field
 
     g = np.linspace(-15.0, 15.0, n)
     X1, X2 = np.meshgrid(g, g)
     total = np.full(X1.shape, float(floor))
     for x, y, R, p in sites:
-        r = np.maximum(np.hypot(X1 - x, X2 - y), 1e-9)
-        power = p * np.minimum((0.5 * R / r) ** 4, 1.0)
-        s = np.clip((R - r) / (0.2 * R), 0.0, 1.0)
-        total += power * s * s * (3.0 - 2.0 * s)
+        r = np.hypot(X1 - x, X2 - y)
+        power = p / (1.0 + (r / (0.5 * R)) ** 4)
+        s = np.clip((R - r) / (0.4 * R), 0.0, 1.0)
+        total += power * s ** 3 * (10.0 - 15.0 * s + 6.0 * s * s)
     return Field("static", (), 0.0, 1.0, Grid((-15.0, 15.0), (-15.0, 15.0), total))
 
 
