@@ -279,3 +279,18 @@ def test_the_pinn_and_its_polish_train_and_solve_on_a_gridded_field(kind):
     ev = score(prob, out)
     ref = score(prob, solvers.get("collocation")(prob, None, {}).run(prob))
     assert ev.feasible and abs(ev.cost - ref.cost) <= 1e-4 * ref.cost
+
+
+@pytest.mark.parametrize("name", ["pinn-pair", "nn-pair"])
+def test_the_conditioned_networks_train_and_answer_on_a_gridded_field(name):
+    """A small training (fast-marching teacher on the sampled field, the torch spline in the PMP
+    losses): it runs and answers with a usable trajectory."""
+    import torch
+
+    torch.set_num_threads(1)
+    prob = Problem(WS, 10.0, 0.2, FIELDS["static"], (-9.0, -7.0), (8.0, 9.0), False)
+    small = {"warm_epochs": 30, "warm_batch": 16, "warm_goals": 2, "warm_paths": 32, "warm_grid": 41}
+    opts = {**small, **({"epochs": 10} if name.startswith("pinn") else {})}
+    out = solvers.get(name)(prob, "smoke", opts).run(prob)
+    assert out.status == "ok", out.message
+    assert out.trajectory.check() is None and np.isfinite(score(prob, out).cost)
