@@ -152,7 +152,7 @@ class PinnShooting(Solver):
             traj, kept = keep_best(problem, traj, res.checkpoints)
             info["pinn_kept"] = kept["kept"]
         info["pinn_terminal_gap"] = float(np.linalg.norm(traj.x[-1] - problem.xf))
-        return traj, res.checkpoints
+        return traj, (res.checkpoints if getattr(self.pinn_cfg, "checkpoints", True) else [])
 
     def _polish(self, problem: Problem, guess: Trajectory, info: dict):
         """(the polished extremal or None, why not, iterations)."""

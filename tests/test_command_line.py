@@ -271,10 +271,11 @@ def test_lock_of_a_holder_whose_forked_child_lives_on_is_released(tmp_path):
     """The holder forks a child that outlives it (as a forked worker would): once the holder is
     SIGKILLed the folder is free, though the child still runs."""
     out = tmp_path / "run"
+    # The child tells the holder it runs (after its fork hooks) before the holder names it.
     code = ("import os, sys, time\nfrom mintex.runstore import RunStore\n"
-            "lock = RunStore(sys.argv[1]).lock()\npid = os.fork()\n"
-            "if pid == 0:\n    time.sleep(120)\n    os._exit(0)\n"
-            "print(pid, flush=True)\ntime.sleep(120)\n")
+            "lock = RunStore(sys.argv[1]).lock()\nr, w = os.pipe()\npid = os.fork()\n"
+            "if pid == 0:\n    os.write(w, b'x')\n    time.sleep(120)\n    os._exit(0)\n"
+            "os.read(r, 1)\nprint(pid, flush=True)\ntime.sleep(120)\n")
     holder = subprocess.Popen([sys.executable, "-c", code, str(out)], cwd=ROOT, env=env(), stdout=subprocess.PIPE,
                               text=True)
     child = None

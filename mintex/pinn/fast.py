@@ -240,7 +240,9 @@ def train_fast_pinn(problem: Problem, cfg: FastPinnConfig) -> TrainResult:
         models.append(ExactBCModel(problem, cfg.width, cfg.depth, cfg.activation, tf_line,
                                    cfg.derivatives, cfg.costate == "polar").to(dev, dtype))
     history: list = []
-    rec = CheckpointRecorder(cfg.checkpoints and cfg.tf != "arclength")  # arclength: tf is set at the end
+    # keep_best picks among the checkpoints, so they are made for it even when not returned (the answer is
+    # then the same with checkpoints on or off); arclength: tf is set at the end.
+    rec = CheckpointRecorder((cfg.checkpoints or cfg.keep_best) and cfg.tf != "arclength")
     tau_c = torch.linspace(0, 1, cfg.candidate_points, dtype=dtype, device=dev)[:, None]
     tau = torch.linspace(0, 1, cfg.n_points, dtype=dtype, device=dev)[:, None]
     cands = Candidates(models)

@@ -55,7 +55,8 @@ class _PerPairNetwork(Solver):
             info.update(kept)
             if kept["kept"] != "final":
                 msg += f"; answer: the checkpoint '{kept['kept']}' (the cheapest feasible replay)"
-        return SolverOutput("ok", msg, traj, iterations=res.epochs, info=info, checkpoints=res.checkpoints)
+        shown = res.checkpoints if getattr(self.cfg, "checkpoints", True) else []
+        return SolverOutput("ok", msg, traj, iterations=res.epochs, info=info, checkpoints=shown)
 
 
 @register
