@@ -216,13 +216,18 @@ def evaluate(problem: Problem, traj: Trajectory | None, miss_tol: float | None =
     """Score one trajectory; an unusable one gives NaNs and ``feasible = False``.  ``miss_tol``
     [m] bounds the replay's terminal miss and, when ``problem.box_constraint``, the workspace
     excursion (default :func:`miss_tolerance`)."""
-    ev = Evaluation(miss_tol=miss_tolerance(problem.workspace) if miss_tol is None else float(miss_tol))
+    ev = _blank(problem, miss_tol)
     if traj is None or traj.check() is not None:
         return ev
     _flight(problem, traj, ev)
     ev.cost_paper = paper_cost(problem, traj)
     ev.residuals, ev.costate_source = residuals(problem, traj)
     return ev
+
+
+def _blank(problem: Problem, miss_tol: float | None) -> Evaluation:
+    """An empty Evaluation with its tolerance (default :func:`miss_tolerance`)."""
+    return Evaluation(miss_tol=miss_tolerance(problem.workspace) if miss_tol is None else float(miss_tol))
 
 
 def _flight(problem: Problem, traj: Trajectory, ev: Evaluation) -> None:
@@ -244,7 +249,7 @@ def _flight(problem: Problem, traj: Trajectory, ev: Evaluation) -> None:
 def replay_check(problem: Problem, traj: Trajectory | None, miss_tol: float | None = None) -> Evaluation:
     """:func:`evaluate` without the residuals and the paper's cost (they stay NaN): the feasibility
     and credited cost of an answer, for a solver choosing among its own answers."""
-    ev = Evaluation(miss_tol=miss_tolerance(problem.workspace) if miss_tol is None else float(miss_tol))
+    ev = _blank(problem, miss_tol)
     if traj is not None and traj.check() is None:
         _flight(problem, traj, ev)
     return ev

@@ -12,8 +12,9 @@ before the first frame and after the last).
 :class:`Spline` evaluates s and its derivatives (de Boor's recursion, written once for numpy and
 torch inputs; CasADi MX inputs get ``casadi.bspline`` nodes with the same knots and coefficients).
 A B-spline lies within the range of the coefficients of the basis functions that do not vanish
-there (convex hull property), so :meth:`Spline.coefficient_min` bounds s from below over any box:
-:mod:`mintex.lower_bound` and the positivity check use it (docs/classical.md).
+there (convex hull property): :mod:`mintex.lower_bound` bounds s on each cell by its 16 local
+coefficients, and :meth:`Spline.refined_min` bounds it everywhere for the positivity check
+(docs/classical.md).
 
 :func:`grid_from_json` checks a field's ``"grid"`` object (:class:`GridError`, one line naming the key:
 NaN or inf, a shape that does not match the axes, axes not increasing or not uniform, fewer than 4
@@ -37,7 +38,7 @@ DEGREE = 3
 MIN_POINTS = 4  # per axis (time included)
 MAX_GRID_POINTS = 4 * 10**6  # values of one grid, frames included
 UNIFORM_RTOL = 1e-6  # axis spacing tolerance, relative to the mean spacing
-MAX_MAGNITUDE = 1e100
+MAX_MAGNITUDE = 1e100  # mintex.problem.MAX_MAGNITUDE (which imports this module, so cannot be imported here)
 
 
 class GridError(ValueError):
@@ -272,22 +273,9 @@ class Spline:
         self._mins[factor] = float(c.min()) - 1e-12 * float(np.abs(c).max())
         return self._mins[factor]
 
-    def coefficient_min(self, box=None) -> float:
-        """A lower bound of s over the rectangle ``box`` ((x1 lo, hi), (x2 lo, hi); default everywhere,
-        all times): the least coefficient of the basis functions that do not vanish on it."""
-        c = self.coef
-        if box is None:
-            return float(c.min())
-        sl = []
-        for ax, (lo, hi) in enumerate(box):
-            kn = self.knots[ax]
-            nb = len(kn) - DEGREE - 1
-            a, b = self.bounds[ax]
-            lo, hi = min(max(lo, a), b), min(max(hi, a), b)
-            first = int(np.clip(np.searchsorted(kn, lo, side="right") - 1, DEGREE, nb - 1)) - DEGREE
-            last = int(np.clip(np.searchsorted(kn, hi, side="right") - 1, DEGREE, nb - 1))
-            sl.append(slice(first, last + 1))
-        return float(c[(Ellipsis, sl[1], sl[0])].min())
+    def coefficient_min(self) -> float:
+        """A lower bound of s everywhere, all times: its least coefficient (convex hull property)."""
+        return float(self.coef.min())
 
 
 def _array_module(*values):

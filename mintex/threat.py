@@ -115,10 +115,10 @@ def _sum_gradient(w, g, d1, d2, lam):
 def _grid_part(field: Field, x1, x2, t, order):
     """base (order 0) + scale * the spline's derivative of ``order`` for a gridded field."""
     sp = field.grid.spline
-    if type(x1).__module__.startswith("gekko") or type(x2).__module__.startswith("gekko"):
+    name = getattr(_backend(x1, x2, t), "__name__", "")
+    if name not in ("numpy", "torch", "casadi"):
         raise TypeError("gridded fields have no Gekko form")
-    is_casadi = any(type(v).__module__.startswith("casadi") for v in (x1, x2, t))
-    s = sp.casadi(x1, x2, t, order) if is_casadi else sp.evaluate(x1, x2, t, order)
+    s = sp.casadi(x1, x2, t, order) if name == "casadi" else sp.evaluate(x1, x2, t, order)
     return field.scale * s + (field.base if not any(order) else 0.0)
 
 

@@ -294,3 +294,9 @@ def test_the_conditioned_networks_train_and_answer_on_a_gridded_field(name):
     out = solvers.get(name)(prob, "smoke", opts).run(prob)
     assert out.status == "ok", out.message
     assert out.trajectory.check() is None and np.isfinite(score(prob, out).cost)
+
+
+def test_the_grid_limit_on_magnitudes_is_the_problems():
+    from mintex import gridfield, problem
+
+    assert gridfield.MAX_MAGNITUDE == problem.MAX_MAGNITUDE
