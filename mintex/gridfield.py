@@ -263,6 +263,7 @@ class Spline:
             return self.coefficient_min()
         for ax, array_axis in ((0, -1), (1, -2)):
             t = self.knots[ax]
+            t = (t - t[0]) / (t[-1] - t[0])  # coefficients do not depend on the axis' units; [0, 1] rounds safely
             inner = t[DEGREE:-DEGREE]
             fine = np.concatenate([np.linspace(a, b, factor + 1)[:-1] for a, b in zip(inner[:-1], inner[1:])]
                                   + [inner[-1:]])
