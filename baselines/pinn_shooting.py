@@ -1,8 +1,8 @@
 """``pinn-shooting``: the per-pair PINN's answer polished into an extremal, never worse than the PINN.
 
 The PINN of :mod:`mintex.pinn.recipes` (preset ``fast`` or ``smoke``, the solver's preset) is trained
-on the pair, and its answer (:func:`mintex.pinn.recipes.keep_best`, as ``pinn`` returns it) is
-polished on the PMP system:
+on the pair, and its answer (its cheapest feasible checkpoint, :mod:`mintex.pinn.keep`, as ``pinn``
+returns it) is polished on the PMP system:
 
 - ``polish=bvp`` (default): its whole trajectory (x, p, tf) seeds a collocation solve of the boundary
   value problem (:mod:`mintex.baselines._shooting.bvp`, ``scipy.integrate.solve_bvp``);
@@ -137,7 +137,7 @@ class PinnShooting(Solver):
 
     def _pinn(self, problem: Problem, info: dict):
         """(the PINN's answer as ``pinn`` returns it, its checkpoints), or (None, reason)."""
-        from mintex.pinn.recipes import keep_best, train
+        from mintex.pinn.recipes import train
 
         try:
             res = train(problem, self.preset, self.pinn_cfg)
@@ -148,9 +148,8 @@ class PinnShooting(Solver):
         why = traj.check()
         if why:
             return None, f"the PINN's trajectory is unusable: {why}"
-        if getattr(self.pinn_cfg, "keep_best", False):
-            traj, kept = keep_best(problem, traj, res.checkpoints)
-            info["pinn_kept"] = kept["kept"]
+        if "kept" in res.info:  # keep_best chose the answer in training (mintex.pinn.fast)
+            info["pinn_kept"] = res.info["kept"]
         info["pinn_terminal_gap"] = float(np.linalg.norm(traj.x[-1] - problem.xf))
         return traj, (res.checkpoints if getattr(self.pinn_cfg, "checkpoints", True) else [])
 

@@ -257,3 +257,51 @@ def test_keep_best_returns_the_cheapest_feasible_replay_and_never_an_untrained_f
     twin = Trajectory(line.t, line.x, line.psi)
     traj, info = keep_best(prob, line, [Checkpoint(0.2, twin, "refine")])
     assert traj is line and info["kept"] == "final"
+    # Answers already replayed (known) are not replayed again, and the info says whether one is feasible.
+    known = {"refine": (False, 1.0)}
+    traj, info = keep_best(prob, bent, [Checkpoint(0.3, line, "refine")], known)
+    assert traj is bent and info["kept"] == "final" and not info["feasible"]
+    assert set(known) == {"refine", "final"} and known["final"][0] is False
+
+
+def test_fast_pinn_refines_the_next_candidates_while_no_answer_is_feasible(monkeypatch):
+    from mintex.evaluate import replay_check
+    from mintex.pinn import keep
+
+    def only_fallbacks(problem, traj):  # every answer infeasible until the second fallback's
+        ev = replay_check(problem, traj)
+        ev.feasible = bool(getattr(traj, "second_fallback", False))
+        return ev
+
+    monkeypatch.setattr(keep, "replay_check", only_fallbacks)
+    from mintex.pinn import fast
+
+    real = fast.trajectory_of
+
+    def tagged(model, *a):  # tag the answers of the second fallback's network
+        traj = real(model, *a)
+        if traj is not None and getattr(model, "tag", False):
+            traj.second_fallback = True
+        return traj
+
+    monkeypatch.setattr(fast, "trajectory_of", tagged)
+    real_refine = fast._refine
+
+    def refine(problem, cfg, model, tau, rec, history, t0, prefix=""):
+        model.tag = prefix == "fallback2:"
+        return real_refine(problem, cfg, model, tau, rec, history, t0, prefix)
+
+    monkeypatch.setattr(fast, "_refine", refine)
+    prob = paper_problem("paper-static", (-10.0, -10.0), (10.0, 8.0))
+    cfg = make_config("smoke", {"detours": (0.0, 0.5, -0.5), "refine_fallbacks": 2})
+    res = train(prob, "smoke", cfg)
+    assert res.info["kept"].startswith("fallback2:") and res.info["feasible"]
+    assert len(res.info["refined"]) == 3 and res.info["candidate"] == res.info["refined"][2]
+    assert all(res.info["moved"].values())
+    labels = [c.label for c in res.checkpoints]
+    assert "fallback1:final" in labels and "fallback2:final" in labels
+    assert sum(1 for s in res.history if s["stage"].startswith("fallback1:")) > 0
+    # No fallbacks: the first candidate's refinement only, and its final answer when none is feasible.
+    res0 = train(prob, "smoke", make_config("smoke", {"detours": (0.0, 0.5, -0.5), "refine_fallbacks": 0}))
+    assert res0.info["kept"] == "final" and not res0.info["feasible"] and len(res0.info["refined"]) == 1
+    assert not any(c.label.startswith("fallback") for c in res0.checkpoints)

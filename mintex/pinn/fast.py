@@ -3,8 +3,10 @@
 The network's path, heading, co-states and tf (:class:`mintex.pinn.common.ExactBCModel`: exact
 boundary conditions, so L8 = L9 = 0) are trained together, every parameter by one unit-free loss of
 the paper's terms (:func:`weighted_loss`), from several neutral starts trained together, with L10
-continued towards zero; the cheapest candidate inside the box is then refined alone.  Nothing here
-solves the problem by another method.  Options: :class:`FastPinnConfig`.
+continued towards zero; the cheapest candidate inside the box is then refined alone (and, when none
+of its answers replays feasibly, the next ones in turn: ``refine_fallbacks``).  The answer is the
+cheapest feasible checkpoint (:func:`mintex.pinn.keep.keep_best`).  Nothing here solves the problem by
+another method.  Options: :class:`FastPinnConfig`.
 
 See docs/pinn.md (``pinn --preset fast``).
 """
@@ -37,9 +39,10 @@ from mintex.pinn.common import (
     unwrap,
     write_curve,
 )
+from mintex.pinn.keep import keep_best
 from mintex.pinn.losses import constraint_excursion, pmp_terms, workspace_penalty
 from mintex.problem import Problem
-from mintex.trajectory import CheckpointRecorder
+from mintex.trajectory import CheckpointRecorder, Trajectory
 
 
 @dataclass
@@ -85,7 +88,9 @@ class FastPinnConfig:
     checkpoints: bool = True  # record intermediate answers (SolverOutput.checkpoints); off: none made
     checkpoint_every: int = 200  # refinement L-BFGS evaluations between checkpoints (0 = stage ends only)
     keep_best: bool = True  # answer: the cheapest checkpoint (or final state) whose replay is feasible, not
-    #   simply the last (mintex.pinn.solver.keep_best; its replays count in the solve's CPU time)
+    #   simply the last (mintex.pinn.keep.keep_best; its replays count in the solve's CPU time)
+    refine_fallbacks: int = 2  # with keep_best: when no answer of the refined candidate replays feasibly, refine
+    #   the next candidates (by the same ranking) in turn, up to this many, until one does (0 = never)
 
 
 # Preset "smoke": a few-second ``fast`` run for smoke tests (quality irrelevant).
@@ -196,19 +201,24 @@ def _initialize(problem, cfg, cands: Candidates, tau):
     return steps
 
 
-def _rank(problem, cfg, cands: Candidates, tau):
-    """The candidate to keep: the least path exposure inside the box (the least excursion when
-    none is inside).  Returns (k, J (K,), excursion (K,))."""
+def _ranking(problem, cfg, cands: Candidates, tau):
+    """The candidates in the order they are refined: those inside the box by the least path exposure,
+    then the others by the least excursion (diverged ones last).  Returns (order, J (K,), excursion (K,))."""
     with torch.no_grad():
         x, dx = cands.position_rate(tau)
         J = path_cost(problem, tau[:, 0], x, dx)[0]
         exc = constraint_excursion(problem, x[..., 0], x[..., 1])
         J = torch.where(torch.isfinite(J), J, torch.full_like(J, math.inf))
         exc = torch.where(torch.isfinite(exc), exc, torch.full_like(exc, math.inf))
-        inside = exc <= cfg.workspace_tol
-        k = int(torch.argmin(torch.where(inside, J, torch.full_like(J, math.inf)))) if bool(inside.any()) \
-            else int(torch.argmin(exc))
-    return k, J, exc
+    inside = [float(e) <= cfg.workspace_tol for e in exc]
+    order = sorted(range(len(J)), key=lambda k: (not inside[k], float(J[k]) if inside[k] else float(exc[k]), k))
+    return order, J, exc
+
+
+def _rank(problem, cfg, cands: Candidates, tau):
+    """The candidate to keep: the first of :func:`_ranking`.  Returns (k, J (K,), excursion (K,))."""
+    order, J, exc = _ranking(problem, cfg, cands, tau)
+    return order[0], J, exc
 
 
 def _candidate_answer(problem, cfg, cands, tau, scratch, dtype, dev):
@@ -225,6 +235,30 @@ def _single_terms(problem, model, tau, arclength=False):
     tf = arclength_tf(problem, tau, dy[:, :2])[0] if arclength else model.tf()
     return pmp_terms(problem, tau[:, 0], tf, y[:, 0], y[:, 1], y[:, 2], y[:, 3], y[:, 4],
                      dy[:, 0], dy[:, 1], dy[:, 3], dy[:, 4], dpsi=dy[:, 2]), y
+
+
+def _refine(problem, cfg, model, tau, rec, history, t0, prefix=""):
+    """Refine one candidate alone (the ``refine_*`` stages, checkpoints labelled ``prefix`` + stage);
+    returns the optimizer steps."""
+    arc, steps = cfg.tf == "arclength", 0
+    dtype, dev = tau.dtype, tau.device
+    mp = list(model.parameters()) if not arc else [*model.xnet.parameters(), *model.hnet.parameters()]
+    refined_now = lambda: trajectory_of(model, cfg.n_out, dtype, dev)  # noqa: E731
+    for i, w10 in enumerate(cfg.refine_w_l10):
+        wp = _stage_value(cfg.refine_w_pmp, i)
+
+        def ref_loss(w10=w10, wp=wp):
+            terms, y = _single_terms(problem, model, tau, arc)
+            return weighted_loss(problem, cfg, terms, w10, y[:, 0], y[:, 1], wp), terms
+        stage = f"{prefix}refine-w10={w10:g}"
+        hook = every(rec, cfg.checkpoint_every, stage, refined_now)
+        steps += lbfgs_stage(mp, ref_loss, cfg.refine_iters, history, stage, t0, cfg.tol, cfg.history, hook)
+        if i < len(cfg.refine_w_l10) - 1:
+            rec.add(stage, refined_now)
+    if arc:  # tf of the trained path, for sampling
+        with torch.no_grad():
+            model.q.copy_(torch.log(arclength_tf(problem, tau, model.position_rate(tau)[1])[0] / model.tf0))
+    return steps
 
 
 def train_fast_pinn(problem: Problem, cfg: FastPinnConfig) -> TrainResult:
@@ -265,41 +299,47 @@ def train_fast_pinn(problem: Problem, cfg: FastPinnConfig) -> TrainResult:
         stage = f"candidates-w10={w10:g}"
         steps += lbfgs_stage(params, cand_loss, cfg.candidate_iters, history, stage, t0, cfg.tol)
         rec.add(stage, candidate_now)
-    k, J, exc = _rank(problem, cfg, cands, tau)  # by the exposure of each candidate's path, inside the box first
+    order, J, exc = _ranking(problem, cfg, cands, tau)  # by the exposure of each path, inside the box first
+    k = order[0]
     if not math.isfinite(float(J[k])):
         raise FloatingPointError("every candidate diverged")
     model = models[k]
     cands.copy_to(k, model)
-    start = {key: [p[k] for p in ps] for key, ps in start.items()}  # the kept candidate's start
-    mp = list(model.parameters()) if not arc else [*model.xnet.parameters(), *model.hnet.parameters()]
-    refined_now = lambda: trajectory_of(model, cfg.n_out, dtype, dev)  # noqa: E731
-    for i, w10 in enumerate(cfg.refine_w_l10):
-        wp = _stage_value(cfg.refine_w_pmp, i)
-
-        def ref_loss(w10=w10, wp=wp):
-            terms, y = _single_terms(problem, model, tau, arc)
-            return weighted_loss(problem, cfg, terms, w10, y[:, 0], y[:, 1], wp), terms
-        stage = f"refine-w10={w10:g}"
-        hook = every(rec, cfg.checkpoint_every, stage, refined_now)
-        steps += lbfgs_stage(mp, ref_loss, cfg.refine_iters, history, stage, t0, cfg.tol, cfg.history, hook)
-        if i < len(cfg.refine_w_l10) - 1:
-            rec.add(stage, refined_now)
-    if arc:  # tf of the trained path, for sampling
-        with torch.no_grad():
-            model.q.copy_(torch.log(arclength_tf(problem, tau, model.position_rate(tau)[1])[0] / model.tf0))
-    train_time = time.perf_counter() - t0
+    steps += _refine(problem, cfg, model, tau, rec, history, t0)
     terms = floats(_single_terms(problem, model, tau)[0])
-    write_curve(cfg.curve, history)
     res = sample(model, cfg.n_out, dtype, dev)
     ok = all(math.isfinite(v) for v in terms.values())
+    info = {"candidate_costs": [float(j) for j in J], "candidate_excursions": [float(e) for e in exc]}
+    refined, source = [k], k
+    if cfg.keep_best:  # the cheapest feasible answer; the next candidates refined while there is none
+        known: dict = {}
+        answer, kept = keep_best(problem, Trajectory(*res), rec.checkpoints, known)
+        for n, kk in enumerate(order[1:1 + cfg.refine_fallbacks] if rec.enabled else [], 1):
+            if kept["feasible"] or not math.isfinite(float(J[kk])):
+                break
+            fallback = models[kk]
+            cands.copy_to(kk, fallback)
+            steps += _refine(problem, cfg, fallback, tau, rec, history, t0, f"fallback{n}:")
+            rec.add(f"fallback{n}:final", lambda m=fallback: trajectory_of(m, cfg.n_out, dtype, dev))
+            refined.append(kk)
+            answer, kept = keep_best(problem, Trajectory(*res), rec.checkpoints, known)
+        if kept["kept"].startswith("fallback"):
+            source = refined[int(kept["kept"].split(":")[0][len("fallback"):])]
+        res = (answer.t, answer.x, answer.psi, answer.p)
+        info.update(kept)
+    train_time = time.perf_counter() - t0
+    write_curve(cfg.curve, history)
+
     def stacked_order(net):  # StackedMLP order: every layer's weight, then every layer's bias
         lin = [m for m in net if isinstance(m, torch.nn.Linear)]
         return [m.weight for m in lin] + [m.bias for m in lin]
 
-    now = {"path": stacked_order(model.xnet), "heading_costate": stacked_order(model.hnet), "tf": [model.q]}
-    moved = {key: any(not torch.equal(a, b.detach()) for a, b in zip(start[key], now[key]))
-             for key in start}  # every parameter group was trained by the loss
-    info = {"moved": moved, "candidate": list(shapes[k]), "candidate_costs": [float(j) for j in J],
-            "candidate_excursions": [float(e) for e in exc]}
+    kept_model = models[source]
+    now = {"path": stacked_order(kept_model.xnet), "heading_costate": stacked_order(kept_model.hnet),
+           "tf": [kept_model.q]}
+    moved = {key: any(not torch.equal(a[source], b.detach()) for a, b in zip(start[key], now[key]))
+             for key in start}  # every parameter group of the answer's network was trained by the loss
+    info = {"moved": moved, "candidate": list(shapes[source]), "refined": [list(shapes[j]) for j in refined],
+            **info}
     return TrainResult(*res, epochs=steps, converged=ok, train_time_s=train_time, terms=terms,
                        history=history, info=info, checkpoints=rec.checkpoints)

@@ -8,25 +8,24 @@
 ``paper`` (:mod:`mintex.pinn.paper`, the seed paper's recipe), ``smoke`` (a few seconds).
 ``neural-direct`` (a direct method with a neural path, :mod:`mintex.pinn.direct`):
 ``default``, ``smoke``.  Invalid options raise :class:`mintex.options.OptionError`.  :func:`keep_best`
-picks a training's answer among its checkpoints by the evaluator's replay (the fast preset's
-``keep_best``).
+(:mod:`mintex.pinn.keep`) picks a training's answer among its checkpoints by the evaluator's replay
+(the fast preset's ``keep_best``, applied inside its training).
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
-from mintex.evaluate import replay_check
 from mintex.options import OptionError, build_config, check_choice
 from mintex.pinn import direct, fast
 from mintex.pinn.common import TrainResult, device_of
 from mintex.pinn.direct import DirectConfig, train_direct
 from mintex.pinn.fast import FastPinnConfig, train_fast_pinn
+from mintex.pinn.keep import TIE, UNTRAINED, keep_best  # noqa: F401  (re-exported)
 from mintex.pinn.losses import TERM_NAMES
 from mintex.pinn.networks import cpu_threads
 from mintex.pinn.paper import PaperConfig, annealed_terms, train_paper
 from mintex.problem import Problem
-from mintex.trajectory import Trajectory
 
 
 class Recipe(NamedTuple):
@@ -97,27 +96,3 @@ def train(problem: Problem, preset: str, cfg, method: str = "pinn") -> TrainResu
     trainer = RECIPES[method][preset].trainer
     with cpu_threads(cfg.threads, device_of(cfg)):
         return trainer(problem, cfg)
-
-
-UNTRAINED = ("fit",)  # checkpoint labels of nets not yet trained by the PMP loss (mintex.pinn.fast)
-TIE = 1e-6  # relative: within it of a later answer's cost an earlier one is no cheaper (the later one has
-#   trained longer, so its PMP residuals are smaller; the evaluator's cost is accurate to about this)
-
-
-def keep_best(problem: Problem, final: Trajectory, checkpoints) -> tuple[Trajectory, dict]:
-    """The cheapest answer among the checkpoints and the final one whose replay is feasible (the
-    evaluator's :func:`~mintex.evaluate.replay_check` at its default tolerance; its credited cost
-    decides; within a relative ``TIE`` the later answer stands); the final answer when none is.
-    Checkpoints made before the PMP loss trained anything (``UNTRAINED``: the fit to the initial
-    guesses) are not candidates, so the answer is always a network trained by that loss.  Returns
-    (trajectory, info): ``kept`` (the checkpoint's label or "final") and ``replays`` ([label,
-    feasible, credited cost] per answer tried)."""
-    tried = [(c.label, c.trajectory) for c in checkpoints if c.label not in UNTRAINED] + [("final", final)]
-    replays, best = [], ("final", final, float("inf"))
-    for label, traj in reversed(tried):  # latest first: an earlier answer must be cheaper by more than TIE
-        ev = replay_check(problem, traj)
-        cost = ev.credited_cost
-        replays.append([label, ev.feasible, cost])
-        if ev.feasible and cost < best[2] * (1.0 - TIE):
-            best = (label, traj, cost)
-    return best[1], {"kept": best[0], "replays": replays[::-1]}

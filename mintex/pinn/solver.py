@@ -5,7 +5,7 @@
 
 ``pinn``: a network trained on the PMP conditions (the paper's loss family), every
 parameter by that loss; with ``keep_best`` (the fast preset) it returns its cheapest checkpoint whose
-replay is feasible (:func:`mintex.pinn.recipes.keep_best`), not simply the last.  ``neural-direct``: a
+replay is feasible (:func:`mintex.pinn.keep.keep_best`), not simply the last.  ``neural-direct``: a
 direct method whose path is a network, co-states fitted to the frozen path afterwards (not a PINN).
 docs/pinn.md has both.
 """
@@ -32,7 +32,7 @@ class _PerPairNetwork(Solver):
         return make_config(preset or cls.presets[0], options, cls.method)
 
     def solve(self, problem: Problem) -> SolverOutput:
-        from mintex.pinn.recipes import keep_best, train
+        from mintex.pinn.recipes import train
 
         if problem.distance < 1e-9:
             return SolverOutput.failed("start and goal coincide")
@@ -50,11 +50,8 @@ class _PerPairNetwork(Solver):
         else:
             msg = f"trained ({res.epochs} optimizer steps)"
         info = {"train_time_s": res.train_time_s, "converged": res.converged, "terms": res.terms, **res.info}
-        if getattr(self.cfg, "keep_best", False):
-            traj, kept = keep_best(problem, traj, res.checkpoints)  # the replays count in this solve's CPU
-            info.update(kept)
-            if kept["kept"] != "final":
-                msg += f"; answer: the checkpoint '{kept['kept']}' (the cheapest feasible replay)"
+        if info.get("kept", "final") != "final":  # keep_best (fast): chosen in training, its replays in this CPU
+            msg += f"; answer: the checkpoint '{info['kept']}' (the cheapest feasible replay)"
         shown = res.checkpoints if getattr(self.cfg, "checkpoints", True) else []
         return SolverOutput("ok", msg, traj, iterations=res.epochs, info=info, checkpoints=shown)
 
