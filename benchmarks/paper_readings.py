@@ -22,11 +22,12 @@ screen stopped at any point holds whole readings; run it again to continue.  ``s
 field and reading the mean and sigma of the unweighted L1-L9 and of delta_paper over the ``ok``
 rows of finished trials beside Tables II/III, the success rate (ok and feasible), CPU s per solve,
 and the closeness to the paper: mean over the table's L1-L9 of |log10(our mean / paper mean)|
-(the least is marked); "10x" says whether L3, L4 and L7 are all within a factor 10 of the paper.
-Missing readings show as pending.  Writes OUT/summary.md.  ``archive``: copies each run folder's
-rows and metadata (not its trajectories or checkpoints) to a folder kept in git, so a screen run over
-several sessions on different machines keeps its finished trials: ``summary --out`` reads such a
-folder, and copying it back to OUT lets ``run`` resume from it.
+(the least is marked); "10x" says whether L3, L4 and L7 are all within a factor 10 of the paper;
+then the readings finished on both fields by their mean closeness (the least marked: the closest to
+Tables II and III together).  Missing readings show as pending.  Writes OUT/summary.md.
+``archive``: copies each run folder's rows and metadata (not its trajectories or checkpoints) to a
+folder kept in git, so a screen run over several sessions on different machines keeps its finished
+trials: ``summary --out`` reads such a folder, and copying it back to OUT lets ``run`` resume from it.
 """
 
 from __future__ import annotations
@@ -206,6 +207,30 @@ def field_table(out: Path, field: str) -> list[str]:
     return lines
 
 
+def overall_table(out: Path) -> list[str]:
+    """The readings finished on both fields, by their mean closeness over the two (the least marked:
+    the reading closest to Tables II and III together)."""
+    both = [n for n, r in readings().items() if r["fields"] == FIELDS]
+    head = ["reading", *(f"closeness {f}" for f in FIELDS), "mean", "10x on both", "success"]
+    lines = ["### Both fields", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    rows = {}
+    for name in both:
+        sums = [summarize(RunStore(out / f / name), f) for f in FIELDS]
+        if all(s["state"] == "done" and s["closeness"] is not None for s in sums):
+            rows[name] = sums
+    best = min(rows, key=lambda n: sum(s["closeness"] for s in rows[n])) if rows else None
+    for name, sums in rows.items():
+        mean = sum(s["closeness"] for s in sums) / len(sums)
+        mark = " ◀ closest" if name == best else ""
+        lines.append(f"| {name} | " + " | ".join(f"{s['closeness']:.2f}" for s in sums) + f" | {mean:.2f}{mark} | "
+                     + ("yes" if all(s["within10"] for s in sums) else "no") + " | "
+                     + ", ".join(f"{s['success']}/{s['done']}" for s in sums) + " |")
+    waiting = [n for n in both if n not in rows]
+    lines += ["", f"Closest over both fields: {best or 'none yet'}"
+              + (f" (not finished on both fields: {', '.join(waiting)})." if waiting else ".")]
+    return lines
+
+
 def summary(args) -> int:
     out = Path(args.out)
     lines = ["# The paper's recipe, read every way its text allows", "",
@@ -216,6 +241,7 @@ def summary(args) -> int:
              "of the paper.", ""]
     for field in FIELDS:
         lines += [*field_table(out, field), ""]
+    lines += [*overall_table(out), ""]
     text = "\n".join(lines)
     print(text)
     if out.is_dir():

@@ -156,3 +156,27 @@ def test_tf_readings_train_and_their_tangents_equal_autograd(tf):
         assert float(fwd[k].detach()) == pytest.approx(float(ref[k].detach()), rel=1e-9, abs=1e-12), k
     res = train(prob, "paper", make_config("paper", {"tf": tf, "epochs": 2, "n_points": 32}))
     assert res.epochs == 2 and np.isfinite(res.x).all() and res.t[-1] > 0
+
+
+def test_summary_ranks_the_readings_finished_on_both_fields(tmp_path, capsys):
+    def store(field, name, scale, trials=1):
+        d = tmp_path / field / name
+        d.mkdir(parents=True)
+        (d / "config.json").write_text(json.dumps({"trials": trials}))
+        rows = [_row(0, "pinn:paper", **{k: scale * pr.paper_table(field)[k][0] for k in pr.TERMS
+                                         if pr.paper_table(field)[k]}), _row(0, "reference")]
+        (d / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+
+    store("paper-static", "r1", 100.0)  # 2 decades off on both fields
+    store("paper-time-varying", "r1", 100.0)
+    store("paper-static", "r2", 5.0)  # within 10x on both: the closest
+    store("paper-time-varying", "r2", 5.0)
+    store("paper-static", "r3", 1.0)  # exact, but on one field only
+    store("paper-time-varying", "r3", 1.0, trials=5)  # unfinished there
+    assert pr.main(["summary", "--out", str(tmp_path)]) == 0
+    both = capsys.readouterr().out.split("### Both fields")[1]
+    lines = {s.split("|")[1].strip(): s for s in both.splitlines() if s.startswith("| r") and "reading" not in s}
+    assert set(lines) == {"r1", "r2"}
+    assert "2.00" in lines["r1"] and "| no |" in lines["r1"]
+    assert "◀ closest" in lines["r2"] and "| yes |" in lines["r2"] and f"{math.log10(5):.2f}" in lines["r2"]
+    assert "Closest over both fields: r2 (not finished on both fields: r3," in both
