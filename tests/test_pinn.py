@@ -127,6 +127,8 @@ def test_options_are_checked_and_config_is_resolved():
         cls(prob, "fast", {"epochs": 3})  # an option of the paper preset only
     with pytest.raises(ValueError, match="expected int"):
         cls(prob, "paper", {"epochs": "many"})
+    with pytest.raises(ValueError, match="refine_fallbacks"):
+        cls(prob, "fast", {"refine_fallbacks": -1})
 
 
 def test_cuda_paths_not_taken_on_cpu(monkeypatch):

@@ -46,7 +46,7 @@ _AT_LEAST = {"n_points": 2, "n_out": 2, "width": 1, "depth": 1, "state_width": 1
              "costate_width": 1, "costate_depth": 1, "epochs": 0, "decay_epoch": 0, "path_iters": 0,
              "path_points": 0, "refine_iters": 0, "fit_iters": 0, "adam_epochs": 0, "head_iters": 0,
              "pmp_iters": 0, "threads": 0, "candidate_points": 2, "candidate_iters": 0, "init_iters": 0,
-             "anneal_every": 1, "checkpoint_every": 0}
+             "anneal_every": 1, "checkpoint_every": 0, "refine_fallbacks": 0}
 
 
 def make_config(preset: str, options: dict | None = None, method: str = "pinn"):
