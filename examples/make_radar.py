@@ -2,7 +2,8 @@
 
 Four radar sites on the paper's 30 m workspace, each with the radar equation's 1/r^4 detection power
 (saturating near the site, faded to 0 at its range), summed, over a floor of 1 (mintex.gridmaps.radar_map;
-no downloaded data).  The problem file names the values file relative to itself:
+no downloaded data), on a 0.25 m grid of [-22.5, 22.5]^2: the workspace and the margin that paths may
+use without the box constraint.  The problem file names the values file relative to itself:
 
     python examples/make_radar.py
     python -m mintex.solve examples/radar.json --solver collocation --plot out.png

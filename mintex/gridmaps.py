@@ -70,9 +70,17 @@ def sampled(field, workspace, n: int, times=None):
     return Field("static", (), 0.0, 1.0, Grid((a, b), (c, d), field.threat(np.stack([X1, X2], -1))))
 
 
-def random_grid(seed: int, time_varying: bool = False, n: int = 61):
-    """``random-grid:SEED``: smoothed random noise with a few ridges on the paper's workspace
-    [-15, 15]^2, values in [1, 6] (base 1 as the paper's field, threat up to 5 above it).  Noise:
+# The rectangle of every grid preset (grid:<field>@N, random-grid, radar): the paper's workspace grown
+# by mintex.problem.DOMAIN_MARGIN of its side on every side, the domain solvers use without the box
+# constraint.  Outside a grid the field is clamped to its edge values (its gradient jumps to 0 there), so
+# a grid of the workspace alone would change the unconstrained problem: measured on a radar map of
+# [-15, 15]^2, the cheapest routes ran just outside it, where collocation and reference did not converge.
+SAMPLED_BOX = ((-22.5, 22.5), (-22.5, 22.5))
+
+
+def random_grid(seed: int, time_varying: bool = False, n: int = 91):
+    """``random-grid:SEED``: smoothed random noise with a few ridges over :data:`SAMPLED_BOX` (0.5 m
+    spacing), values in [1, 6] (base 1 as the paper's field, threat up to 5 above it).  Noise:
     numpy ``default_rng(SEED)`` normal values on the n x n grid, smoothed by a Gaussian of 2 m; 2 to
     4 ridges: segments with random ends in [-12, 12]^2 and widths U(0.6, 1.5) m, height U(0.5, 1).
     Time-varying: 21 frames at t = 0, 0.4, ... 8 s, the ridges drifting at U(-1, 1) m/s each axis."""
@@ -81,7 +89,8 @@ def random_grid(seed: int, time_varying: bool = False, n: int = 61):
     from mintex.problem import Field
 
     rng = np.random.default_rng(seed)
-    g = np.linspace(-15.0, 15.0, n)
+    (lo, hi), _ = SAMPLED_BOX
+    g = np.linspace(lo, hi, n)
     X1, X2 = np.meshgrid(g, g)
     step = g[1] - g[0]
     noise = gaussian_filter(rng.normal(size=(n, n)), 2.0 / step, mode="reflect")
@@ -102,24 +111,24 @@ def random_grid(seed: int, time_varying: bool = False, n: int = 61):
 
     vals = np.stack([frame(t) for t in times])
     if time_varying:
-        return Field("time_varying", (), 0.0, 1.0, Grid((-15.0, 15.0), (-15.0, 15.0), vals,
-                                                          tuple(float(t) for t in times)))
-    return Field("static", (), 0.0, 1.0, Grid((-15.0, 15.0), (-15.0, 15.0), vals[0]))
+        return Field("time_varying", (), 0.0, 1.0, Grid(*SAMPLED_BOX, vals, tuple(float(t) for t in times)))
+    return Field("static", (), 0.0, 1.0, Grid(*SAMPLED_BOX, vals[0]))
 
 
 # The example map (examples/radar.json): radar sites (x1, x2, range R [m], peak detection power).
 RADARS = ((-8.0, 6.0, 9.0, 4.0), (6.0, 8.0, 7.0, 3.0), (2.0, -7.0, 10.0, 5.0), (-10.0, -9.0, 6.0, 2.5))
 
 
-def radar_map(n: int = 121, sites=RADARS, floor: float = 1.0):
+def radar_map(n: int = 181, sites=RADARS, floor: float = 1.0):
     """Radar coverage on the paper's workspace: per site, the detection power of the radar equation
     (received power falls as 1/r^4), p / (1 + (r / (R/2))^4) (about p within R/2 of the site, p (R/2r)^4
     beyond), faded smoothly to 0 at the range R (the quintic smoothstep over [0.6 R, R]: continuous
     second derivatives), summed over the sites, plus a ``floor`` everywhere (1, as the paper's base).
-    A static n x n grid over [-15, 15]^2, base 0, scale 1."""
+    A static n x n grid over :data:`SAMPLED_BOX` (the sites on the paper's workspace), base 0, scale 1."""
     from mintex.problem import Field
 
-    g = np.linspace(-15.0, 15.0, n)
+    (lo, hi), _ = SAMPLED_BOX
+    g = np.linspace(lo, hi, n)
     X1, X2 = np.meshgrid(g, g)
     total = np.full(X1.shape, float(floor))
     for x, y, R, p in sites:
@@ -127,13 +136,9 @@ def radar_map(n: int = 121, sites=RADARS, floor: float = 1.0):
         power = p / (1.0 + (r / (0.5 * R)) ** 4)
         s = np.clip((R - r) / (0.4 * R), 0.0, 1.0)
         total += power * s ** 3 * (10.0 - 15.0 * s + 6.0 * s * s)
-    return Field("static", (), 0.0, 1.0, Grid((-15.0, 15.0), (-15.0, 15.0), total))
+    return Field("static", (), 0.0, 1.0, Grid(*SAMPLED_BOX, total))
 
 
-# The rectangle grid:<field>@N samples: the paper's workspace grown by mintex.problem.DOMAIN_MARGIN of its
-# side on every side, the domain solvers use without the box constraint (outside a grid the field is
-# clamped to its edge values, so a grid of the workspace alone would change the unconstrained problem).
-SAMPLED_BOX = ((-22.5, 22.5), (-22.5, 22.5))
 
 
 def grid_preset(name: str, key: str, resolve):
