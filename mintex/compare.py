@@ -28,7 +28,7 @@ from mintex import solvers as registry
 from mintex.cli import ArgumentParser, UsageError, run_main
 from mintex.evaluate import MISS_TOL_DIVISOR
 from mintex.loader import load_field_spec
-from mintex.problem import Problem, ProblemError
+from mintex.problem import Problem, ProblemError, grid_margin_warning
 from mintex.progress import Progress, print_summary
 from mintex.rows import add_deltas, clean
 from mintex.runstore import CHECKPOINTS_FIELD, RunFolderBusy, RunLock, RunStore
@@ -181,6 +181,9 @@ def resolve(args) -> dict:
     problem, field_name = load_field_spec(args.field, "--field")  # a ProblemError names the preset or file
     if args.box_constraint is not None:
         problem = problem.with_box_constraint(args.box_constraint == "true")
+    warning = grid_margin_warning(problem)
+    if warning:
+        print(f"mintex.compare: {warning}", file=sys.stderr)
     min_sep = default_min_separation(problem.workspace) if args.min_separation is None else args.min_separation
     goal = None
     if args.goal is not None:

@@ -362,6 +362,22 @@ def solve_domain(problem: Problem, margin: float = DOMAIN_MARGIN):
     return grown(problem.workspace, margin * max(b - a, d - c))
 
 
+def grid_margin_warning(problem: Problem) -> str | None:
+    """A one-line warning when a gridded field without the box constraint does not cover the domain
+    paths may use (:func:`solve_domain`): outside its rectangle the field is clamped to its edge values,
+    so its gradient jumps at the edge, where collocation and the shooting solvers may not converge
+    (docs/benchmark.md, "Gridded fields").  None when there is nothing to say."""
+    g = problem.field.grid
+    if g is None or problem.box_constraint:
+        return None
+    dom = solve_domain(problem)
+    if all(lo <= a and hi >= b for (lo, hi), (a, b) in zip((g.x1, g.x2), dom)):
+        return None
+    return (f"warning: field.grid covers {list(g.x1)} x {list(g.x2)}, less than the region "
+            f"{list(dom[0])} x {list(dom[1])} paths may use without the box constraint; outside the grid the "
+            "field is clamped to its edge values (its gradient jumps there)")
+
+
 def grid_points(n: int, workspace, box) -> int:
     """The node count on ``box`` of a grid with n nodes across ``workspace``'s longer side (the same spacing)."""
     (a, b), (c, d) = workspace

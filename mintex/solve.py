@@ -25,7 +25,7 @@ from mintex.cli import EXIT_FAILED, EXIT_OK, ArgumentParser, UsageError, parse_o
 from mintex.evaluate import MISS_TOL_DIVISOR
 from mintex.loader import load_problem
 from mintex.options import OptionError
-from mintex.problem import Problem
+from mintex.problem import Problem, grid_margin_warning
 from mintex.rows import score_output, solve_record
 from mintex.trajectory import SolverOutput
 
@@ -117,6 +117,9 @@ def main(argv=None) -> int:
     if args.miss_tol is not None and not (math.isfinite(args.miss_tol) and args.miss_tol > 0):
         raise UsageError(f"--miss-tol {args.miss_tol}: must be a finite number > 0")
     problem = load_problem(args.problem)
+    warning = grid_margin_warning(problem)
+    if warning:
+        print(f"mintex.solve: {warning}", file=sys.stderr)
     options = parse_options(args.option)
     if args.checkpoint:
         options["checkpoint"] = args.checkpoint

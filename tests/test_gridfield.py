@@ -300,3 +300,19 @@ def test_the_grid_limit_on_magnitudes_is_the_problems():
     from mintex import gridfield, problem
 
     assert gridfield.MAX_MAGNITUDE == problem.MAX_MAGNITUDE
+
+
+def test_a_map_smaller_than_the_unconstrained_domain_is_warned_about(tmp_path):
+    from mintex.problem import grid_margin_warning
+
+    small = Field("static", (), 1.0, 1.0, Grid((-15.0, 15.0), (-15.0, 15.0), np.ones((8, 8))))
+    prob = Problem(WS, 10.0, 0.0, small, (-10.0, -10.0), (10.0, 8.0), box_constraint=False)
+    assert "field.grid covers [-15.0, 15.0] x [-15.0, 15.0]" in grid_margin_warning(prob)
+    assert grid_margin_warning(prob.with_box_constraint(True)) is None  # the box: paths stay on the map
+    assert grid_margin_warning(paper_problem(field_preset("radar")).with_box_constraint(False)) is None
+    f = tmp_path / "small.json"
+    f.write_text(json.dumps({**prob.to_json(), "field": {**small.to_json(), "grid": {
+        "x1": [-15.0, 15.0], "x2": [-15.0, 15.0], "values": np.ones((8, 8)).tolist()}}}))
+    r = subprocess.run([sys.executable, "-m", "mintex.solve", str(f), "--solver", "collocation"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 0 and r.stderr.count("\n") == 1 and r.stderr.startswith("mintex.solve: warning: ")
