@@ -181,9 +181,6 @@ def resolve(args) -> dict:
     problem, field_name = load_field_spec(args.field, "--field")  # a ProblemError names the preset or file
     if args.box_constraint is not None:
         problem = problem.with_box_constraint(args.box_constraint == "true")
-    warning = grid_margin_warning(problem)
-    if warning:
-        print(f"mintex.compare: {warning}", file=sys.stderr)
     min_sep = default_min_separation(problem.workspace) if args.min_separation is None else args.min_separation
     goal = None
     if args.goal is not None:
@@ -255,6 +252,9 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     r = resolve(args)
     lock = take_folder(r, args.resume)
+    warning = grid_margin_warning(r["problem"])  # after every check: a refused run prints its one line only
+    if warning:
+        print(f"mintex.compare: {warning}", file=sys.stderr)
     restore = _stop_on_sigterm()
     try:
         return _run(args, r, argv)

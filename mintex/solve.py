@@ -117,14 +117,14 @@ def main(argv=None) -> int:
     if args.miss_tol is not None and not (math.isfinite(args.miss_tol) and args.miss_tol > 0):
         raise UsageError(f"--miss-tol {args.miss_tol}: must be a finite number > 0")
     problem = load_problem(args.problem)
-    warning = grid_margin_warning(problem)
-    if warning:
-        print(f"mintex.solve: {warning}", file=sys.stderr)
     options = parse_options(args.option)
     if args.checkpoint:
         options["checkpoint"] = args.checkpoint
     cls = resolve_solver(args.solver, args.preset, options)
-    out, build, wall = run_solver(cls, problem, args.preset, options, args.timeout)
+    out, build, wall = run_solver(cls, problem, args.preset, options, args.timeout)  # checks the options
+    warning = grid_margin_warning(problem)  # after every check: refused input prints its one line only
+    if warning:
+        print(f"mintex.solve: {warning}", file=sys.stderr)
     out, ev = score_output(problem, out, args.miss_tol)
     record = result_record(cls.name, args.preset or cls.presets[0], out, ev, build, wall)
     print(json.dumps(record))

@@ -316,3 +316,6 @@ def test_a_map_smaller_than_the_unconstrained_domain_is_warned_about(tmp_path):
     r = subprocess.run([sys.executable, "-m", "mintex.solve", str(f), "--solver", "collocation"],
                        capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert r.returncode == 0 and r.stderr.count("\n") == 1 and r.stderr.startswith("mintex.solve: warning: ")
+    refused = subprocess.run([sys.executable, "-m", "mintex.solve", str(f), "--solver", "collocation", "--option",
+                              "N=1"], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1 and "warning" not in refused.stderr
