@@ -139,8 +139,6 @@ def radar_map(n: int = 181, sites=RADARS, floor: float = 1.0):
     return Field("static", (), 0.0, 1.0, Grid(*SAMPLED_BOX, total))
 
 
-
-
 def grid_preset(name: str, key: str, resolve):
     """``grid:<field>@N`` (any other preset sampled on N x N points of :data:`SAMPLED_BOX`, 4 <= N <= 2001) and
     ``random-grid:SEED`` / ``random-grid-tv:SEED``; None when ``name`` is neither.  ``resolve`` turns

@@ -312,8 +312,9 @@ def train_fast_pinn(problem: Problem, cfg: FastPinnConfig) -> TrainResult:
     info = {"candidate_costs": [float(j) for j in J], "candidate_excursions": [float(e) for e in exc]}
     refined, source = [k], k
     if cfg.keep_best:  # the cheapest feasible answer; the next candidates refined while there is none
-        known: dict = {}
-        answer, kept = keep_best(problem, Trajectory(*res), rec.checkpoints, known)
+        known: dict = {}  # replays by label, so each answer is replayed once
+        final = Trajectory(*res)
+        answer, kept = keep_best(problem, final, rec.checkpoints, known)
         for n, kk in enumerate(order[1:1 + cfg.refine_fallbacks] if rec.enabled else [], 1):
             if kept["feasible"] or not math.isfinite(float(J[kk])):
                 break
@@ -322,7 +323,7 @@ def train_fast_pinn(problem: Problem, cfg: FastPinnConfig) -> TrainResult:
             steps += _refine(problem, cfg, fallback, tau, rec, history, t0, f"fallback{n}:")
             rec.add(f"fallback{n}:final", lambda m=fallback: trajectory_of(m, cfg.n_out, dtype, dev))
             refined.append(kk)
-            answer, kept = keep_best(problem, Trajectory(*res), rec.checkpoints, known)
+            answer, kept = keep_best(problem, final, rec.checkpoints, known)
         if kept["kept"].startswith("fallback"):
             source = refined[int(kept["kept"].split(":")[0][len("fallback"):])]
         res = (answer.t, answer.x, answer.psi, answer.p)
