@@ -151,7 +151,7 @@ class PinnShooting(Solver):
         if "kept" in res.info:  # keep_best chose the answer in training (mintex.pinn.fast)
             info["pinn_kept"] = res.info["kept"]
         info["pinn_terminal_gap"] = float(np.linalg.norm(traj.x[-1] - problem.xf))
-        return traj, (res.checkpoints if getattr(self.pinn_cfg, "checkpoints", True) else [])
+        return traj, res.checkpoints
 
     def _polish(self, problem: Problem, guess: Trajectory, info: dict):
         """(the polished extremal or None, why not, iterations)."""

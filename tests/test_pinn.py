@@ -307,3 +307,11 @@ def test_fast_pinn_refines_the_next_candidates_while_no_answer_is_feasible(monke
     res0 = train(prob, "smoke", make_config("smoke", {"detours": (0.0, 0.5, -0.5), "refine_fallbacks": 0}))
     assert res0.info["kept"] == "final" and not res0.info["feasible"] and len(res0.info["refined"]) == 1
     assert not any(c.label.startswith("fallback") for c in res0.checkpoints)
+
+
+def test_fast_pinn_answer_does_not_depend_on_returning_its_checkpoints():
+    prob = paper_problem("paper-static", (-10.0, -10.0), (10.0, 8.0))
+    on = train(prob, "smoke", make_config("smoke", {}))
+    off = train(prob, "smoke", make_config("smoke", {"checkpoints": False}))
+    assert on.checkpoints and off.checkpoints == []  # made for keep_best either way, returned only when asked
+    assert np.array_equal(on.x, off.x) and on.info["kept"] == off.info["kept"]

@@ -275,7 +275,8 @@ def train_fast_pinn(problem: Problem, cfg: FastPinnConfig) -> TrainResult:
                                    cfg.derivatives, cfg.costate == "polar").to(dev, dtype))
     history: list = []
     # keep_best picks among the checkpoints, so they are made for it even when not returned (the answer is
-    # then the same with checkpoints on or off); arclength: tf is set at the end.
+    # then the same with checkpoints on or off; returned only with checkpoints on); arclength: tf is set at
+    # the end.
     rec = CheckpointRecorder((cfg.checkpoints or cfg.keep_best) and cfg.tf != "arclength")
     tau_c = torch.linspace(0, 1, cfg.candidate_points, dtype=dtype, device=dev)[:, None]
     tau = torch.linspace(0, 1, cfg.n_points, dtype=dtype, device=dev)[:, None]
@@ -343,4 +344,4 @@ def train_fast_pinn(problem: Problem, cfg: FastPinnConfig) -> TrainResult:
     info = {"moved": moved, "candidate": list(shapes[source]), "refined": [list(shapes[j]) for j in refined],
             **info}
     return TrainResult(*res, epochs=steps, converged=ok, train_time_s=train_time, terms=terms,
-                       history=history, info=info, checkpoints=rec.checkpoints)
+                       history=history, info=info, checkpoints=rec.checkpoints if cfg.checkpoints else [])

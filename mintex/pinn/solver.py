@@ -52,8 +52,7 @@ class _PerPairNetwork(Solver):
         info = {"train_time_s": res.train_time_s, "converged": res.converged, "terms": res.terms, **res.info}
         if info.get("kept", "final") != "final":  # keep_best (fast): chosen in training, its replays in this CPU
             msg += f"; answer: the checkpoint '{info['kept']}' (the cheapest feasible replay)"
-        shown = res.checkpoints if getattr(self.cfg, "checkpoints", True) else []
-        return SolverOutput("ok", msg, traj, iterations=res.epochs, info=info, checkpoints=shown)
+        return SolverOutput("ok", msg, traj, iterations=res.epochs, info=info, checkpoints=res.checkpoints)
 
 
 @register
