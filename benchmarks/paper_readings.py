@@ -180,15 +180,18 @@ def design_table() -> list[str]:
     return lines
 
 
-def field_table(out: Path, field: str) -> list[str]:
+def field_results(out: Path, field: str) -> dict[str, dict]:
+    """:func:`summarize` of every reading run on ``field``, by name."""
+    return {n: summarize(RunStore(out / field / n), field) for n, r in readings().items() if field in r["fields"]}
+
+
+def field_table(field: str, results: dict[str, dict]) -> list[str]:
     paper = paper_table(field)
     head = ["reading", "levels A-G", "trials", *TERMS, "δ (paper def.)", "success", "CPU s / solve", "closeness",
             "10x"]
     lines = [f"### {field}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines.append("| paper (Table " + ("II" if field == "paper-static" else "III") + ") | | 50 | "
                  + " | ".join(_pm(paper[k]) for k in (*TERMS, "delta")) + " | | | | |")
-    results = {n: summarize(RunStore(out / field / n), field)
-               for n, r in readings().items() if field in r["fields"]}
     scored = {n: s["closeness"] for n, s in results.items() if s.get("closeness") is not None}
     best = min(scored, key=scored.get) if scored else None
     for name, s in results.items():
@@ -207,15 +210,15 @@ def field_table(out: Path, field: str) -> list[str]:
     return lines
 
 
-def overall_table(out: Path) -> list[str]:
-    """The readings finished on both fields, by their mean closeness over the two (the least marked:
-    the reading closest to Tables II and III together)."""
+def overall_table(results: dict[str, dict[str, dict]]) -> list[str]:
+    """The readings finished on both fields (``results``: field -> :func:`field_results`), by their mean
+    closeness over the two (the least marked: the reading closest to Tables II and III together)."""
     both = [n for n, r in readings().items() if r["fields"] == FIELDS]
     head = ["reading", *(f"closeness {f}" for f in FIELDS), "mean", "10x on both", "success"]
     lines = ["### Both fields", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     rows = {}
     for name in both:
-        sums = [summarize(RunStore(out / f / name), f) for f in FIELDS]
+        sums = [results[f][name] for f in FIELDS]
         if all(s["state"] == "done" and s["closeness"] is not None for s in sums):
             rows[name] = sums
     best = min(rows, key=lambda n: sum(s["closeness"] for s in rows[n])) if rows else None
@@ -239,9 +242,10 @@ def summary(args) -> int:
              "(not ×1e-3); δ: `delta_paper`; success: ok and feasible; closeness: mean over the paper's "
              "L1–L9 of |log10(ours / paper)| (least marked); 10x: L3, L4 and L7 all within a factor 10 "
              "of the paper.", ""]
+    results = {field: field_results(out, field) for field in FIELDS}  # each run folder read once
     for field in FIELDS:
-        lines += [*field_table(out, field), ""]
-    lines += [*overall_table(out), ""]
+        lines += [*field_table(field, results[field]), ""]
+    lines += [*overall_table(results), ""]
     text = "\n".join(lines)
     print(text)
     if out.is_dir():
