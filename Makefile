@@ -5,7 +5,8 @@ TRIALS  ?= 50
 export PYTHONUNBUFFERED := 1
 
 .PHONY: install test lint benchmark benchmark-static benchmark-tv benchmark-box benchmark-box-static benchmark-box-tv benchmark-x0 benchmark-paper benchmark-paper-readings benchmark-repeats \
-        smoke bench-classical bench-conditioned bench-invariance benchmark-pinn benchmark-pinn-static benchmark-pinn-tv clean
+        smoke bench-classical bench-conditioned bench-invariance benchmark-pinn benchmark-pinn-static benchmark-pinn-tv \
+        benchmark-pinn-nobox benchmark-pinn-nobox-static benchmark-pinn-nobox-tv clean
 
 install: $(STAMP)
 
@@ -148,6 +149,21 @@ benchmark-pinn-tv: $(STAMP)
 	$(COMPARE) --field paper-time-varying --solvers pinn-shooting,reference --option pinn-shooting.guess=line \
 		--out runs/line-shooting-paper-time-varying
 	$(PY) -m mintex.report runs/line-shooting-paper-time-varying
+
+# The fast PINN and its hybrid on the paper's formulation (no state constraint), beside shooting-scipy
+# and reference on the make-benchmark pairs (about 80 CPU min per field).
+PINN_NOBOX_SOLVERS := pinn,pinn-shooting,shooting-scipy,reference
+benchmark-pinn-nobox: benchmark-pinn-nobox-static benchmark-pinn-nobox-tv
+
+benchmark-pinn-nobox-static: $(STAMP)
+	$(COMPARE) --field paper-static --preset fast --solvers $(PINN_NOBOX_SOLVERS) --box-constraint false \
+		--out runs/pinn-static-nobox
+	$(PY) -m mintex.report runs/pinn-static-nobox
+
+benchmark-pinn-nobox-tv: $(STAMP)
+	$(COMPARE) --field paper-time-varying --preset fast --solvers $(PINN_NOBOX_SOLVERS) --box-constraint false \
+		--out runs/pinn-time-varying-nobox
+	$(PY) -m mintex.report runs/pinn-time-varying-nobox
 
 bench-conditioned: $(STAMP)
 	$(PY) benchmarks/conditioned.py --trials $(TRIALS)

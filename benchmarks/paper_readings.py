@@ -8,12 +8,15 @@
     python benchmarks/paper_readings.py design
 
 The design lives here only.  Seven two-level factors (the six open choices, the third split into
-mode and cap), ``-`` = today's preset: a 2^(7-4) resolution-III fraction in 8 readings r1-r8
-(generators D = -AB, E = -AC, F = -BC, G = ABC, so r1 is today's preset; every main effect is
-estimable, aliased with two-factor interactions), plus three readings for the third levels, each
-one change from today: L1-L9 annealed with L10 fixed at 1, the same with a small w_L10 = 0.01,
-and the reference "heaviest" (Table I's largest weight: L5 on the time-varying field; on the
-static field it is L1, today's, so that reading runs on the time-varying field only).
+mode and cap), ``-`` = the base level (the preset the screen started from, 2026-12-19): a 2^(7-4)
+resolution-III fraction in 8 readings r1-r8 (generators D = -AB, E = -AC, F = -BC, G = ABC, so r1 is
+the base; every main effect is estimable, aliased with two-factor interactions), plus three readings
+for the third levels, each one change from r1: L1-L9 annealed with L10 fixed at 1, the same with a
+small w_L10 = 0.01, and the reference "heaviest" (Table I's largest weight: L5 on the time-varying
+field; on the static field it is L1, r1's, so that reading runs on the time-varying field only).
+A reading is given to compare as the options in which it differs from ``pinn --preset paper``'s
+defaults (mintex/pinn/paper.py PaperConfig), so the design stays the same when the preset takes
+the closest reading; ``run`` skips the run folders that are finished.
 
 ``run``: per reading and field one resumable run folder ``OUT/<field>/<reading>`` of
 ``python -m mintex.compare --solvers pinn:paper,reference --preset paper --box-constraint false``
@@ -48,7 +51,7 @@ FIELDS = ("paper-static", "paper-time-varying")
 LABEL = "pinn:paper"
 TERMS = tuple(f"L{k}" for k in range(1, 10))
 
-# factor: (what the paper leaves open, option key, level "-" (today), level "+")
+# factor: (what the paper leaves open, option key, level "-" (the base, r1), level "+")
 FACTORS = {
     "A": ("annealed terms", "anneal_terms", "all", "L8,L9"),
     "B": ("reference loss", "anneal_ref", "L1", "L9"),
@@ -66,25 +69,39 @@ def _signs(a: int, b: int, c: int) -> dict[str, int]:
 
 
 DESIGN = [_signs(a, b, c) for c in (-1, 1) for b in (-1, 1) for a in (-1, 1)]  # standard order
-EXTRAS = {  # the third levels, each one change from today's preset: (options, fields)
+EXTRAS = {  # the third levels, each one change from r1: (changed options, fields)
     "l10-fixed": ({"anneal_terms": "L1-L9"}, FIELDS),
     "l10-small": ({"anneal_terms": "L1-L9", "w_l10": 0.01}, FIELDS),
     "ref-heaviest": ({"anneal_ref": "heaviest"}, ("paper-time-varying",)),
 }
 
 
+def preset_defaults() -> dict:
+    """``pinn --preset paper``'s defaults of the factors' options (PaperConfig)."""
+    from mintex.pinn.paper import PaperConfig
+    cfg = PaperConfig()
+    return {key: getattr(cfg, key) for _, key, *_ in FACTORS.values()}
+
+
 def readings() -> dict[str, dict]:
-    """name -> {"options": the non-default options, "levels": factor -> level, "fields": fields run}."""
+    """name -> {"options": the options given to compare (where the reading differs from the preset's
+    defaults), "levels": factor -> level, "fields": fields run}."""
+    defaults = preset_defaults()
+    base = {f: FACTORS[f][2] for f in FACTORS}
     out = {}
     for i, signs in enumerate(DESIGN, 1):
-        levels = {f: FACTORS[f][2 if s < 0 else 3] for f, s in signs.items()}
-        opts = {FACTORS[f][1]: levels[f] for f, s in signs.items() if s > 0}
-        out[f"r{i}"] = {"options": opts, "levels": levels, "fields": FIELDS}
-    today = {f: FACTORS[f][2] for f in FACTORS}
-    for name, (opts, fields) in EXTRAS.items():
-        levels = {**today, **{f: opts[v[1]] for f, v in FACTORS.items() if v[1] in opts}}
-        out[name] = {"options": opts, "levels": levels, "fields": fields}
-    return out
+        out[f"r{i}"] = {f: FACTORS[f][2 if s < 0 else 3] for f, s in signs.items()}
+    for name, (opts, _) in EXTRAS.items():
+        out[name] = {**base, **{f: opts[v[1]] for f, v in FACTORS.items() if v[1] in opts}}
+    return {name: {"levels": levels,
+                   "options": {FACTORS[f][1]: v for f, v in levels.items() if v != defaults[FACTORS[f][1]]},
+                   "fields": EXTRAS[name][1] if name in EXTRAS else FIELDS}
+            for name, levels in out.items()}
+
+
+def preset_reading() -> str | None:
+    """The reading ``pinn --preset paper`` is (the one with no options), if any."""
+    return next((n for n, r in readings().items() if not r["options"]), None)
 
 
 def option_text(value) -> str:
@@ -117,9 +134,21 @@ def selected(args) -> list[tuple[str, str]]:
     return [(n, f) for n in names for f in fields if f in readings()[n]["fields"]]
 
 
+def finished(folder: Path, trials: int) -> bool:
+    """Whether the run folder holds ``trials`` finished trials of both solvers (a run asked for as many)."""
+    store = RunStore(folder)
+    if not store.exists() or int(store.config().get("trials", -1)) != trials:
+        return False
+    done = {(r.get("trial"), r.get("solver")) for r in store.rows()}
+    return all((t, s) in done for t in range(trials) for s in (LABEL, "reference"))
+
+
 def run(args) -> int:
     for name, field in selected(args):
         cmd = command(name, field, args)
+        if finished(Path(args.out) / field / name, args.trials):
+            print(f"paper_readings: {name} on {field}: finished, skipped", flush=True)
+            continue
         print("$", " ".join(["python", *cmd[1:]]), flush=True)
         if not args.dry_run:
             rc = subprocess.run(cmd).returncode
@@ -173,7 +202,7 @@ def design_table() -> list[str]:
     lines = ["| reading | " + " | ".join(f"{f}: {FACTORS[f][0]}" for f in FACTORS) + " | options |",
              "|---|" + "---|" * (len(FACTORS) + 1)]
     for name, r in readings().items():
-        opts = " ".join(f"{k}={option_text(v)}" for k, v in r["options"].items()) or "(today's preset)"
+        opts = " ".join(f"{k}={option_text(v)}" for k, v in r["options"].items()) or "(the preset)"
         only = "" if r["fields"] == FIELDS else f" ({', '.join(r['fields'])} only)"
         lines.append(f"| {name} | " + " | ".join(level_text(f, r["levels"][f]) for f in FACTORS)
                      + f" | {opts}{only} |")
@@ -237,7 +266,8 @@ def overall_table(results: dict[str, dict[str, dict]]) -> list[str]:
 def summary(args) -> int:
     out = Path(args.out)
     lines = ["# The paper's recipe, read every way its text allows", "",
-             "Factors (level of today's preset first) and readings:", "", *design_table(), "",
+             "Factors (the base level, r1's, first) and readings; options: where a reading differs "
+             f"from `pinn --preset paper` (now {preset_reading() or 'none of them'}):", "", *design_table(), "",
              "Mean ± σ (population) over each reading's `ok` rows of finished trials, unweighted L1–L9 "
              "(not ×1e-3); δ: `delta_paper`; success: ok and feasible; closeness: mean over the paper's "
              "L1–L9 of |log10(ours / paper)| (least marked); 10x: L3, L4 and L7 all within a factor 10 "

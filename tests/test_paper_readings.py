@@ -30,15 +30,52 @@ def config_of(options):
     return dataclasses.asdict(PINN.check_options("paper", options))
 
 
-def test_design_is_a_valid_resolution_three_fraction_with_todays_preset_first():
+def test_design_is_a_valid_resolution_three_fraction_with_the_base_first():
     signs = np.array([[row[f] for f in pr.FACTORS] for row in pr.DESIGN])
     assert signs.shape == (8, 7) and set(signs.ravel()) == {-1, 1}
     assert (signs.sum(0) == 0).all()  # balanced
     assert (signs.T @ signs == 8 * np.eye(7)).all()  # orthogonal main effects
     assert len({tuple(r) for r in signs}) == 8
     reads = pr.readings()
-    assert config_of(reads["r1"]["options"]) == config_of({})  # r1 = today's preset
-    assert reads["r1"]["options"] == {}
+    assert reads["r1"]["levels"] == {f: v[2] for f, v in pr.FACTORS.items()}  # r1 = the base levels
+    preset = pr.preset_reading()
+    assert preset in reads and reads[preset]["options"] == {}  # the reading --preset paper is
+    assert config_of({}) == config_of(reads[preset]["options"])
+
+
+def test_readings_keep_their_levels_when_the_preset_takes_another_one(monkeypatch):
+    before = pr.readings()
+    r7 = {pr.FACTORS[f][1]: v for f, v in before["r7"]["levels"].items()}
+    monkeypatch.setattr(pr, "preset_defaults", lambda: r7)  # as if PaperConfig's defaults were r7's
+    after = pr.readings()
+    assert pr.preset_reading() == "r7" and after["r7"]["options"] == {}
+    for name, r in after.items():
+        assert r["levels"] == before[name]["levels"]
+        assert {**r7, **r["options"]} == {pr.FACTORS[f][1]: v for f, v in r["levels"].items()}, name
+    assert after["r1"]["options"] == {"anneal_ref": "L1", "anneal_mode": "replace", "anneal_cap": 0.0,
+                                      "w_l10": 1.0}
+
+
+def test_run_skips_finished_folders_only(tmp_path, capsys, monkeypatch):
+    calls = []
+    monkeypatch.setattr(pr.subprocess, "run", lambda cmd: calls.append(cmd) or SimpleNamespace(returncode=0))
+    done = tmp_path / "paper-static" / "r3"
+    done.mkdir(parents=True)
+    (done / "config.json").write_text(json.dumps({"trials": 2}))
+    rows = [_row(t, s) for t in range(2) for s in ("pinn:paper", "reference")]
+    (done / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    half = tmp_path / "paper-static" / "r4"
+    half.mkdir(parents=True)
+    (half / "config.json").write_text(json.dumps({"trials": 2}))
+    (half / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows[:3]))
+    base = ["run", "--trials", "2", "--fields", "paper-static", "--out", str(tmp_path)]
+    assert pr.main([*base, "--only", "r3,r4,r5"]) == 0
+    out = capsys.readouterr().out
+    assert "r3 on paper-static: finished, skipped" in out
+    assert [c[c.index("--out") + 1] for c in calls] == [str(half), str(tmp_path / "paper-static" / "r5")]
+    calls.clear()
+    assert pr.main([*base[:2], "3", *base[3:], "--only", "r3"]) == 0  # more trials asked: runs on
+    assert len(calls) == 1
 
 
 def test_every_reading_is_valid_distinct_and_given_to_compare_as_built():
