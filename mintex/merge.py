@@ -1,0 +1,198 @@
+"""Merge benchmark runs of the same pairs into one run folder, so that solvers run apart (at different
+times, on different machines, added later) are scored and reported together.
+
+    python -m mintex.merge runs/A runs/B [...] --out runs/AB
+
+The sources must pose the same problem (``problem.json``, box constraint included) on the same
+endpoint pairs (``pairs.json``, compared on the trials they share).  The merged folder holds the
+trials finished in every source, each with every source's rows; the per-trial deltas are computed
+again over all of them (:func:`mintex.rows.add_deltas`: the best of a trial is the best of every
+solver merged).  A solver label found in several sources is taken from the first that has it, and
+only if its solver, preset, options and repeats are the same in each (otherwise the merge is
+refused: give one of them a ``NAME:PRESET`` label).  Checkpoint records and trajectories come with
+their rows; ``config.json`` lists the sources (``merged_from``) and ``environment.json`` keeps each
+source's machine and packages.  The sources are only read, and the folder is built aside and moved
+into place at the end, so a refused or failed merge leaves nothing behind.  Then
+``python -m mintex.report runs/AB`` reports it as any run.
+
+See docs/benchmark.md (Merging runs).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from mintex.cli import ArgumentParser, UsageError, run_main
+from mintex.rows import add_deltas, clean
+from mintex.runstore import RunStore
+from mintex.solvers import paper_baselines
+
+SOLVER_KEYS = ("solver_classes", "solver_presets", "options", "solver_repeats")  # per label, must agree
+
+
+def build_parser() -> ArgumentParser:
+    ap = ArgumentParser(prog="python -m mintex.merge", description=__doc__.split("\n")[0])
+    ap.add_argument("runs", nargs="+", help="run folders written by python -m mintex.compare (two or more)")
+    ap.add_argument("--out", required=True, help="the merged run folder (must not exist)")
+    return ap
+
+
+def _read(path: Path) -> dict:
+    """One source: its config, problem, pairs, rows (finished trials) and checkpoint records."""
+    store = RunStore(path)
+    if not store.exists():
+        raise UsageError(f"{path}: not a run folder (no config.json)")
+    try:
+        config, problem, pairs = store.config(), store.read_json("problem.json"), store.pairs()
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"{path}: unreadable run folder ({exc})") from None
+    missing = [k for k in ("solvers", *SOLVER_KEYS) if k not in config]
+    if missing:
+        raise UsageError(f"{path}/config.json: lacks {', '.join(missing)}")
+    rows = store.rows()
+    expected = {(n, k) for n in config["solvers"] for k in range(int(config["solver_repeats"][n]))}
+    by_trial: dict[int, set] = {}
+    for r in rows:
+        by_trial.setdefault(int(r["trial"]), set()).add((r["solver"], int(r.get("repeat") or 0)))
+    finished = {t for t, keys in by_trial.items() if keys >= expected and t < len(pairs)}
+    env = store.read_json("environment.json") if (path / "environment.json").exists() else {}
+    return {"path": path, "store": store, "config": config, "problem": problem, "pairs": pairs,
+            "rows": rows, "checkpoints": store.checkpoints(), "finished": finished, "environment": env}
+
+
+def _check(sources: list[dict]) -> tuple[list[int], dict[str, dict]]:
+    """The trials to merge and, per label, the source it comes from (raises UsageError)."""
+    first = sources[0]
+
+    def posed(s):  # problem.json carries trial 0's endpoints: those are compared as pairs
+        return clean({k: v for k, v in s["problem"].items() if k not in ("start", "goal")})
+
+    for s in sources[1:]:
+        if posed(s) != posed(first):
+            raise UsageError(f"{s['path']}/problem.json: not the problem of {first['path']}")
+        n = min(len(s["pairs"]), len(first["pairs"]))
+        if not np.array_equal(s["pairs"][:n], first["pairs"][:n]):
+            raise UsageError(f"{s['path']}/pairs.json: not the endpoint pairs of {first['path']}")
+    trials = sorted(set.intersection(*(s["finished"] for s in sources)))
+    if not trials:
+        raise UsageError(f"{', '.join(str(s['path']) for s in sources)}: no trial is finished in every run")
+    owner: dict[str, dict] = {}
+    for s in sources:
+        for label in s["config"]["solvers"]:
+            if label not in owner:
+                owner[label] = s
+                continue
+            for key in SOLVER_KEYS:
+                a, b = owner[label]["config"][key].get(label), s["config"][key].get(label)
+                if clean(a) != clean(b):
+                    raise UsageError(f"{s['path']}: solver {label} has other {key} than in "
+                                     f"{owner[label]['path']} ({json.dumps(b)[:60]} against {json.dumps(a)[:60]})")
+    return trials, owner
+
+
+def _baselines(sources: list[dict], labels: list[str]) -> list[str]:
+    """The delta_paper baselines: the registry's order over every label, unless a source chose its own."""
+    if all(s["config"].get("paper_baselines") == paper_baselines(s["config"]["solvers"]) for s in sources):
+        return paper_baselines(labels)
+    chosen = [b for s in sources for b in s["config"].get("paper_baselines") or []]
+    return list(dict.fromkeys(chosen))
+
+
+def merge(paths: list[Path], out: Path, command: str) -> dict:
+    """Build the merged run folder ``out``; returns a summary (trials, solvers, taken-from-first labels)."""
+    if len(paths) < 2:
+        raise UsageError("give two or more run folders to merge")
+    if out.exists():
+        raise UsageError(f"--out {out}: exists; choose a new folder")
+    for p in paths:
+        if p.resolve() == out.resolve():
+            raise UsageError(f"--out {out}: is one of the sources")
+    sources = [_read(p) for p in paths]
+    trials, owner = _check(sources)
+    labels = list(owner)
+    shared = sorted(label for label in labels if sum(label in s["config"]["solvers"] for s in sources) > 1)
+    config = {**sources[0]["config"]}
+    for key in SOLVER_KEYS:
+        config[key] = {label: owner[label]["config"][key][label] for label in labels}
+    seeding = {}
+    for s in sources:
+        seeding.update({k: v for k, v in (s["config"].get("seeding") or {}).items() if owner.get(k) is s})
+    timeouts = [float(s["config"]["timeout"]) for s in sources if s["config"].get("timeout") is not None]
+    config.update(
+        solvers=labels, seeding=seeding, paper_baselines=_baselines(sources, labels),
+        timeout=max(timeouts) if timeouts else None, out=str(out), command=command,
+        repeats=max(int(s["config"].get("repeats", 1)) for s in sources),
+        parallel=any(bool(s["config"].get("parallel")) for s in sources),
+        merged_from=[{"out": str(s["path"]), "created": s["config"].get("created"),
+                      "command": s["config"].get("command"),
+                      "solvers": [label for label in s["config"]["solvers"] if owner[label] is s]}
+                     for s in sources])
+    config["trials"] = trials[-1] + 1  # trials keep their numbers (and pairs)
+    if len(trials) < config["trials"]:
+        config["merged_trials"] = trials  # the trials held, when some were unfinished in a source
+    tmp = out.with_name(f".{out.name}.merge-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        _write(tmp, sources, trials, owner, labels, config)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return {"trials": len(trials), "solvers": labels, "shared": shared}
+
+
+def _write(tmp: Path, sources, trials, owner, labels, config) -> None:
+    store = RunStore(tmp)
+    tmp.mkdir(parents=True)
+    pairs = sources[0]["pairs"]
+    store.write_json("pairs.json", pairs[: trials[-1] + 1].tolist())
+    store.write_json("problem.json", sources[0]["problem"])
+    infos = {}
+    for s in sources:
+        path = s["path"] / "solvers.json"
+        data = json.loads(path.read_text()) if path.exists() else {}
+        infos.update({k: v for k, v in data.items() if owner.get(k) is s and k not in infos})
+    store.write_json("solvers.json", infos)
+    envs = {str(s["path"]): s["environment"] for s in sources}
+    machines = [json.dumps(e.get("machine"), sort_keys=True) for e in envs.values()]
+    env = {**sources[0]["environment"], "sources": envs}
+    if len(set(machines)) > 1:
+        env["machine"] = {"cpu_model": "several machines (environment.json: sources)"}
+    store.write_json("environment.json", env)
+    order = {label: i for i, label in enumerate(labels)}
+    for t in trials:
+        rows, checkpoints = [], []
+        for s in sources:
+            rows += [r for r in s["rows"] if int(r["trial"]) == t and owner.get(r["solver"]) is s]
+            checkpoints += [c for c in s["checkpoints"] if int(c["trial"]) == t and owner.get(c["solver"]) is s]
+        rows.sort(key=lambda r: (order[r["solver"]], int(r.get("repeat") or 0)))
+        add_deltas(rows, config["paper_baselines"])
+        store.append_trial(rows, checkpoints)
+        for r in rows:
+            repeat = int(r.get("repeat") or 0)
+            src = owner[r["solver"]]["store"].trajectory_path(t, r["solver"], repeat)
+            if src.exists():
+                dst = store.trajectory_path(t, r["solver"], repeat)
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(src, dst)
+    store.write_json("config.json", config)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    command = "python -m mintex.merge " + " ".join(sys.argv[1:] if argv is None else argv)
+    res = merge([Path(p) for p in args.runs], Path(args.out), command)
+    note = f"; {', '.join(res['shared'])} taken from the first run that has it" if res["shared"] else ""
+    print(f"mintex.merge: {res['trials']} trials, solvers {', '.join(res['solvers'])}{note} -> {args.out}")
+    print(f"report: python -m mintex.report {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_main(main, prog="mintex.merge"))
