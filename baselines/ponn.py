@@ -43,6 +43,9 @@ class PonnConfig:
     refinements: int = 4  # times the unresolved elements are split in two (each followed by LM from there)
     tol: float = 1e-7  # LM target: max |weighted residual| at the collocation points
     check_tol: float = 1e-5  # converged: max |residual| (unweighted) at 2 points - 1 per element below this
+    check_tol_grid: float = 3e-4  # check_tol on a gridded field: its C2 spline's third derivative jumps at the
+    #   knots, and the check residual floors at 1e-5-1e-3 (radar, random-grid:1), where the answers of the
+    #   same extremal agree with those that pass 1e-5 to 1e-8 in J (docs/pinn.md)
     refine_below: float = 1.0  # an LM floor above this is a spurious least-squares minimum: the start is dropped
     #   (1e-2 dropped resolution floors of 0.1-0.4 on 16 elements and missed the optimum of the paper's pair)
     refine_gain: float = 0.5  # a refinement must cut the check residual to this fraction, or the start is dropped
@@ -114,8 +117,8 @@ class PonnSolver(Solver):
                               "(more residuals than weights per element)")
         if cfg.max_elements < cfg.elements:
             raise OptionError(f"option max_elements = {cfg.max_elements}: must be >= elements = {cfg.elements}")
-        for key in ("tol", "check_tol", "refine_below", "refine_gain", "w_kinematics", "w_costate",
-                    "w_hamiltonian"):
+        for key in ("tol", "check_tol", "check_tol_grid", "refine_below", "refine_gain", "w_kinematics",
+                    "w_costate", "w_hamiltonian"):
             if not getattr(cfg, key) > 0:
                 raise OptionError(f"option {key} = {getattr(cfg, key)!r}: must be > 0")
         if not cfg.detours and not cfg.s_detours:
@@ -162,6 +165,7 @@ class PonnSolver(Solver):
     def _from_start(self, core, problem: Problem, basis, path) -> dict:
         """LM from one start, splitting the unresolved elements after each floor; the run's record."""
         cfg = self.cfg
+        check_tol = cfg.check_tol if problem.field.grid is None else cfg.check_tol_grid
         weights = (cfg.w_kinematics, cfg.w_costate, cfg.w_hamiltonian)
         res = core.PairResidual(problem, basis, np.linspace(0.0, 1.0, cfg.elements + 1), cfg.points, weights)
         theta = res.fit(*initial_fields(core, problem, path))
@@ -176,17 +180,17 @@ class PonnSolver(Solver):
             probe = core.PairResidual(problem, basis, res.edges, 2 * cfg.points - 1)
             per_element = np.abs(probe.evaluate(theta, jac=False)[0]).reshape(res.E, -1).max(1)
             checks.append(float(per_element.max()))
-            if (checks[-1] <= cfg.check_tol or floor > cfg.refine_below or level == cfg.refinements
+            if (checks[-1] <= check_tol or floor > cfg.refine_below or level == cfg.refinements
                     or level and checks[-1] > cfg.refine_gain * checks[-2]):
                 break
-            split = np.flatnonzero(per_element > cfg.check_tol)[:cfg.max_elements - res.E]
+            split = np.flatnonzero(per_element > check_tol)[:cfg.max_elements - res.E]
             if split.size == 0:
                 break
             edges = np.sort(np.r_[res.edges, 0.5 * (res.edges[split] + res.edges[split + 1])])
             finer = core.PairResidual(problem, basis, edges, cfg.points, weights)
             theta, res = finer.refit(res, theta), finer
         check = checks[-1] if checks else math.inf
-        ok = bool(check <= cfg.check_tol)
+        ok = bool(check <= check_tol)
         return {"converged": ok, "cost": res.cost(theta) if ok else math.nan,
                 "tf": float(res.coefficients(theta)[1]), "check_residual": check, "checks": checks,
                 "elements": res.E, "iterations": its, "residual": res, "theta": theta}

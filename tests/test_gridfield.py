@@ -281,6 +281,24 @@ def test_the_pinn_and_its_polish_train_and_solve_on_a_gridded_field(kind):
     assert ev.feasible and abs(ev.cost - ref.cost) <= 1e-4 * ref.cost
 
 
+def test_ponn_converges_on_the_radar_map_with_its_grid_check_tolerance():
+    """Radar pair 0 of the benchmark: the spline's floor keeps every start's check residual above 1e-5
+    (the analytic fields' check_tol), and check_tol_grid accepts the optimum (collocation's cost)."""
+    from mintex.compare import make_pairs
+    from mintex.pairs import default_min_separation
+
+    field = load_problem(f"{ROOT}/examples/radar.json").with_box_constraint(False)
+    (start, goal), = make_pairs(field, 1, 0, default_min_separation(field.workspace), None)
+    prob = field.with_endpoints(start, goal)
+    ponn = solvers.get("ponn")
+    tight = ponn(prob, "fast", {"check_tol_grid": 1e-5}).run(prob)
+    assert tight.status == "failed" and "no start converged" in tight.message
+    out = ponn(prob, "fast", {}).run(prob)
+    ev, ref = score(prob, out), score(prob, solvers.get("collocation")(prob, None, {}).run(prob))
+    assert out.status == "ok" and ev.feasible, out.message
+    assert abs(ev.cost - ref.cost) <= 1e-4 * ref.cost
+
+
 @pytest.mark.parametrize("name", ["pinn-pair", "nn-pair"])
 def test_the_conditioned_networks_train_and_answer_on_a_gridded_field(name):
     """A small training (fast-marching teacher on the sampled field, the torch spline in the PMP
