@@ -14,9 +14,11 @@ the base; every main effect is estimable, aliased with two-factor interactions),
 for the third levels, each one change from r1: L1-L9 annealed with L10 fixed at 1, the same with a
 small w_L10 = 0.01, and the reference "heaviest" (Table I's largest weight: L5 on the time-varying
 field; on the static field it is L1, r1's, so that reading runs on the time-varying field only).
-A reading is given to compare as the options in which it differs from ``pinn --preset paper``'s
-defaults (mintex/pinn/paper.py PaperConfig), so the design stays the same when the preset takes
-the closest reading; ``run`` skips the run folders that are finished.
+A reading is given to compare as the options in which it differs from ``pinn --preset paper``
+(mintex/pinn/paper.py PaperConfig), so the design stays the same when the preset takes the closest
+reading; ``run`` skips the run folders that are finished as that reading (their network's resolved
+configuration has its levels).  A folder left unfinished across such a change of the preset is
+refused by ``compare --resume`` (its stored options differ): finish the screen before changing it.
 
 ``run``: per reading and field one resumable run folder ``OUT/<field>/<reading>`` of
 ``python -m mintex.compare --solvers pinn:paper,reference --preset paper --box-constraint false``
@@ -77,9 +79,9 @@ EXTRAS = {  # the third levels, each one change from r1: (changed options, field
 
 
 def preset_defaults() -> dict:
-    """``pinn --preset paper``'s defaults of the factors' options (PaperConfig)."""
-    from mintex.pinn.paper import PaperConfig
-    cfg = PaperConfig()
+    """``pinn --preset paper``'s values of the factors' options (PaperConfig and the preset's overrides)."""
+    from mintex import solvers
+    cfg = solvers.get("pinn").check_options("paper", {})
     return {key: getattr(cfg, key) for _, key, *_ in FACTORS.values()}
 
 
@@ -134,19 +136,30 @@ def selected(args) -> list[tuple[str, str]]:
     return [(n, f) for n in names for f in fields if f in readings()[n]["fields"]]
 
 
-def finished(folder: Path, trials: int) -> bool:
-    """Whether the run folder holds ``trials`` finished trials of both solvers (a run asked for as many)."""
+def finished(folder: Path, name: str, args) -> bool:
+    """Whether the run folder holds ``args.trials`` finished trials of both solvers, run as this reading:
+    the network's resolved configuration (solvers.json, as it trained, whatever the defaults were then)
+    has the reading's levels and the epochs asked for.  Anything else is left to compare --resume."""
     store = RunStore(folder)
-    if not store.exists() or int(store.config().get("trials", -1)) != trials:
+    try:
+        if not store.exists() or int(store.config().get("trials", -1)) != args.trials:
+            return False
+        resolved = (store.read_json("solvers.json").get(LABEL) or {}).get("resolved_config") or {}
+    except (OSError, ValueError, AttributeError):
+        return False
+    levels = readings()[name]["levels"]
+    if any(resolved.get(FACTORS[f][1]) != v for f, v in levels.items()):
+        return False
+    if resolved.get("epochs") != (args.epochs or 10_000):
         return False
     done = {(r.get("trial"), r.get("solver")) for r in store.rows()}
-    return all((t, s) in done for t in range(trials) for s in (LABEL, "reference"))
+    return all((t, s) in done for t in range(args.trials) for s in (LABEL, "reference"))
 
 
 def run(args) -> int:
     for name, field in selected(args):
         cmd = command(name, field, args)
-        if finished(Path(args.out) / field / name, args.trials):
+        if finished(Path(args.out) / field / name, name, args):
             print(f"paper_readings: {name} on {field}: finished, skipped", flush=True)
             continue
         print("$", " ".join(["python", *cmd[1:]]), flush=True)

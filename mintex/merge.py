@@ -43,27 +43,52 @@ def build_parser() -> ArgumentParser:
     return ap
 
 
+def _json(path: Path, default=None):
+    """A source's JSON file (``default`` when it is absent); UsageError naming it when unreadable."""
+    if default is not None and not path.exists():
+        return default
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"{path}: unreadable ({str(exc)[:80]})") from None
+
+
 def _read(path: Path) -> dict:
-    """One source: its config, problem, pairs, rows (finished trials) and checkpoint records."""
+    """One source: its config (the per-label keys of older runs filled in as compare reads them),
+    problem, pairs, rows (finished trials) and checkpoint records."""
     store = RunStore(path)
     if not store.exists():
         raise UsageError(f"{path}: not a run folder (no config.json)")
+    config, problem = _json(path / "config.json"), _json(path / "problem.json")
     try:
-        config, problem, pairs = store.config(), store.read_json("problem.json"), store.pairs()
+        pairs = store.pairs()
     except (OSError, ValueError) as exc:
-        raise UsageError(f"{path}: unreadable run folder ({exc})") from None
-    missing = [k for k in ("solvers", *SOLVER_KEYS) if k not in config]
-    if missing:
-        raise UsageError(f"{path}/config.json: lacks {', '.join(missing)}")
-    rows = store.rows()
-    expected = {(n, k) for n in config["solvers"] for k in range(int(config["solver_repeats"][n]))}
+        raise UsageError(f"{path}/pairs.json: unreadable ({str(exc)[:80]})") from None
+    labels = config.get("solvers") if isinstance(config, dict) else None
+    if not isinstance(labels, list) or not labels or not all(isinstance(n, str) for n in labels):
+        raise UsageError(f"{path}/config.json: solvers is not a list of solver labels")
+    if not isinstance(problem, dict):
+        raise UsageError(f"{path}/problem.json: not a problem")
+    defaults = {"solver_classes": {n: n.partition(":")[0] for n in labels},
+                "solver_presets": {n: config.get("preset") for n in labels},
+                "options": {n: {} for n in labels}, "solver_repeats": {n: 1 for n in labels}}
+    for key in SOLVER_KEYS:  # a run written before a key existed: compare's reading of it
+        given = config.get(key)
+        config[key] = {**defaults[key], **(given if isinstance(given, dict) else {})}
+    try:
+        repeats = {n: int(config["solver_repeats"][n]) for n in labels}
+    except (TypeError, ValueError):
+        raise UsageError(f"{path}/config.json: solver_repeats is not a count per label") from None
+    rows, checkpoints = store.rows(), store.checkpoints()
+    expected = {(n, k) for n in labels for k in range(repeats[n])}
     by_trial: dict[int, set] = {}
     for r in rows:
         by_trial.setdefault(int(r["trial"]), set()).add((r["solver"], int(r.get("repeat") or 0)))
     finished = {t for t, keys in by_trial.items() if keys >= expected and t < len(pairs)}
-    env = store.read_json("environment.json") if (path / "environment.json").exists() else {}
+    env = _json(path / "environment.json", {})
     return {"path": path, "store": store, "config": config, "problem": problem, "pairs": pairs,
-            "rows": rows, "checkpoints": store.checkpoints(), "finished": finished, "environment": env}
+            "rows": rows, "checkpoints": checkpoints, "finished": finished,
+            "environment": env if isinstance(env, dict) else {}, "solver_info": _json(path / "solvers.json", {})}
 
 
 def _check(sources: list[dict]) -> tuple[list[int], dict[str, dict]]:
@@ -97,11 +122,14 @@ def _check(sources: list[dict]) -> tuple[list[int], dict[str, dict]]:
 
 
 def _baselines(sources: list[dict], labels: list[str]) -> list[str]:
-    """The delta_paper baselines: the registry's order over every label, unless a source chose its own."""
-    if all(s["config"].get("paper_baselines") == paper_baselines(s["config"]["solvers"]) for s in sources):
-        return paper_baselines(labels)
-    chosen = [b for s in sources for b in s["config"].get("paper_baselines") or []]
-    return list(dict.fromkeys(chosen))
+    """The delta_paper baselines: the registry's order over every label, unless a source chose its own
+    with --paper-baseline (then that one; two sources that chose differently are refused)."""
+    chosen = {tuple(s["config"].get("paper_baselines") or []) for s in sources
+              if (s["config"].get("paper_baselines") or []) != paper_baselines(s["config"]["solvers"])}
+    if len(chosen) > 1:
+        raise UsageError("the runs chose different --paper-baseline solvers "
+                         f"({'; '.join(', '.join(c) or '-' for c in sorted(chosen))}); merge runs that agree")
+    return list(chosen.pop()) if chosen else paper_baselines(labels)
 
 
 def merge(paths: list[Path], out: Path, command: str) -> dict:
@@ -110,23 +138,32 @@ def merge(paths: list[Path], out: Path, command: str) -> dict:
         raise UsageError("give two or more run folders to merge")
     if out.exists():
         raise UsageError(f"--out {out}: exists; choose a new folder")
+    seen = set()
     for p in paths:
         if p.resolve() == out.resolve():
             raise UsageError(f"--out {out}: is one of the sources")
+        if p.resolve() in seen:
+            raise UsageError(f"{p}: given twice")
+        seen.add(p.resolve())
+    if not out.parent.is_dir():
+        raise UsageError(f"--out {out}: its folder {out.parent} does not exist")
     sources = [_read(p) for p in paths]
     trials, owner = _check(sources)
     labels = list(owner)
     shared = sorted(label for label in labels if sum(label in s["config"]["solvers"] for s in sources) > 1)
-    config = {**sources[0]["config"]}
+    config = {k: v for k, v in sources[0]["config"].items() if k not in ("merged_trials", "merged_from")}
     for key in SOLVER_KEYS:
         config[key] = {label: owner[label]["config"][key][label] for label in labels}
     seeding = {}
     for s in sources:
         seeding.update({k: v for k, v in (s["config"].get("seeding") or {}).items() if owner.get(k) is s})
-    timeouts = [float(s["config"]["timeout"]) for s in sources if s["config"].get("timeout") is not None]
+    limits = {label: owner[label]["config"].get("timeout") for label in labels}
+    timeouts = [float(v) for v in limits.values() if v is not None]
+    presets = {s["config"].get("preset") for s in sources}
     config.update(
         solvers=labels, seeding=seeding, paper_baselines=_baselines(sources, labels),
-        timeout=max(timeouts) if timeouts else None, out=str(out), command=command,
+        timeout=max(timeouts) if timeouts else None, solver_timeouts=limits, out=str(out), command=command,
+        preset=presets.pop() if len(presets) == 1 else "mixed (solver_presets)",
         repeats=max(int(s["config"].get("repeats", 1)) for s in sources),
         parallel=any(bool(s["config"].get("parallel")) for s in sources),
         merged_from=[{"out": str(s["path"]), "created": s["config"].get("created"),
@@ -140,7 +177,12 @@ def merge(paths: list[Path], out: Path, command: str) -> dict:
     shutil.rmtree(tmp, ignore_errors=True)
     try:
         _write(tmp, sources, trials, owner, labels, config)
+        if out.exists():  # made while the merge ran
+            raise UsageError(f"--out {out}: exists; choose a new folder")
         os.replace(tmp, out)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise UsageError(f"--out {out}: cannot write the merged run ({str(exc)[:80]})") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -155,15 +197,17 @@ def _write(tmp: Path, sources, trials, owner, labels, config) -> None:
     store.write_json("problem.json", sources[0]["problem"])
     infos = {}
     for s in sources:
-        path = s["path"] / "solvers.json"
-        data = json.loads(path.read_text()) if path.exists() else {}
+        data = s["solver_info"] if isinstance(s["solver_info"], dict) else {}
         infos.update({k: v for k, v in data.items() if owner.get(k) is s and k not in infos})
     store.write_json("solvers.json", infos)
     envs = {str(s["path"]): s["environment"] for s in sources}
-    machines = [json.dumps(e.get("machine"), sort_keys=True) for e in envs.values()]
+    machines = {json.dumps(e["machine"], sort_keys=True) for e in envs.values() if e.get("machine")}
     env = {**sources[0]["environment"], "sources": envs}
-    if len(set(machines)) > 1:
-        env["machine"] = {"cpu_model": "several machines (environment.json: sources)"}
+    if len(machines) > 1:
+        cpus = sorted({str(e["machine"].get("cpu_model", e["machine"].get("processor", "?")))
+                       for e in envs.values() if e.get("machine")})
+        env["machine"] = {**sources[0]["environment"].get("machine", {}),
+                          "cpu_model": "several machines: " + " / ".join(cpus)}
     store.write_json("environment.json", env)
     order = {label: i for i, label in enumerate(labels)}
     for t in trials:

@@ -236,7 +236,8 @@ def make_report(run, out=None, figures: bool = True) -> Path:
             f"at least {wall_margin(problem.workspace):g} m inside the box. On the other trials the optimum "
             "rides a wall of the workspace, where the unconstrained co-state equations (L5, L6) do not hold "
             "for any correct solver, so their residuals say nothing about a solver's accuracy.", ires))
-    comp = solver_table(rows, solvers, float(config.get("timeout") or 300.0))
+    limit = float(config.get("timeout") or 300.0)
+    comp = solver_table(rows, solvers, {s: (config.get("solver_timeouts") or {}).get(s) or limit for s in solvers})
     skips = "; ".join(f"{s} {note}" for s, note in zip(comp["solver"], comp["note"]) if note)
     tables.append((write_table(out, "table_solvers", comp, to_latex(  # the LaTeX table: skips in the caption
         comp.drop(columns=["note"]),
@@ -277,6 +278,14 @@ def make_report(run, out=None, figures: bool = True) -> Path:
     return out
 
 
+def timeout_text(config: dict) -> str:
+    """The per-solve limit; a merged run's per label where its sources' differ."""
+    limits = config.get("solver_timeouts") or {}
+    if len({v for v in limits.values()}) > 1:
+        return ", ".join(f"{s} {v:g} s" for s, v in limits.items() if v is not None)
+    return f"{config['timeout']} s"
+
+
 def write_index(out: Path, store: RunStore, config: dict, rows, tables, figs) -> None:
     env = store.read_json("environment.json") if (store.path / "environment.json").exists() else {}
     mach = env.get("machine", {})
@@ -287,7 +296,7 @@ def write_index(out: Path, store: RunStore, config: dict, rows, tables, figs) ->
              f"min separation: {config['min_separation']} m" + (f", goal fixed at {config['goal']}"
                                                                 if config.get("goal") else ""),
              f"- problem: {success.mode_suffix(run_box_constraint(store))[1:-1]}",
-             f"- solvers: {', '.join(config['solvers'])}; timeout {config['timeout']} s per solve",
+             f"- solvers: {', '.join(config['solvers'])}; timeout {timeout_text(config)} per solve",
              f"- machine: {mach.get('cpu_model', mach.get('processor', '?'))}, {mach.get('cpu_count', '?')} "
              f"CPUs, GPU: {mach.get('gpu', 'none')}"
              + ("; timings taken under parallel workers" if parallel else ""),

@@ -100,10 +100,12 @@ def interior_trials(store: RunStore, rows: list[dict], clearance: float | None =
     return out
 
 
-def solver_table(rows: list[dict], solvers: list[str], timeout: float = 300.0) -> pd.DataFrame:
+def solver_table(rows: list[dict], solvers: list[str], timeout: float | dict = 300.0) -> pd.DataFrame:
+    """Per solver statistics; ``timeout``: the per-solve limit, or one per label (a merged run)."""
     out = []
     for s in solvers:
         mine = [r for r in rows if r["solver"] == s]
+        limit = float(timeout.get(s) or 300.0) if isinstance(timeout, dict) else timeout
         ok = [r for r in mine if r["status"] == "ok"]
         good = [r for r in ok if r["feasible"]]
         n = len(mine)
@@ -123,7 +125,7 @@ def solver_table(rows: list[dict], solvers: list[str], timeout: float = 300.0) -
             "miss_max_m": amax(r["terminal_miss"] for r in ok),
             "build_time_s": median(r["build_time_s"] for r in mine),
             "parallel": any(bool(r.get("parallel")) for r in mine),
-            **profiles.interval_columns(mine, timeout),
+            **profiles.interval_columns(mine, limit),
             **repeat_columns(mine),
         })
     df = pd.DataFrame(out)

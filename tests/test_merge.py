@@ -111,3 +111,37 @@ def test_mismatched_sources_are_refused_and_nothing_is_written(runs, tmp_path, u
     (unfinished / "results.jsonl").write_text("")
     _refused([str(runs / "a"), str(unfinished), "--out", str(out)], capsys, "no trial is finished")
     assert not out.exists()
+
+
+def test_timeouts_stay_per_label_and_older_runs_merge(runs, tmp_path, uniform):
+    slow = tmp_path / "slow"
+    run_compare(*args(uniform, "fake-arc"), "--timeout", 50, "--out", slow)
+    old = tmp_path / "old"
+    shutil.copytree(runs / "c", old)
+    config = json.loads((old / "config.json").read_text())
+    for key in ("solver_repeats", "solver_classes", "seeding"):  # a run written before these keys
+        config.pop(key)
+    (old / "config.json").write_text(json.dumps(config))
+    out = tmp_path / "merged"
+    assert run_main(merge.main, [str(slow), str(old), "--out", str(out)], prog="mintex.merge") == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["solver_timeouts"] == {"fake-arc": 50.0, "fake-line": 120.0, "fake-checkpoints": 120.0}
+    assert config["solver_repeats"] == {"fake-arc": 1, "fake-line": 1, "fake-checkpoints": 1}
+    index = (report.make_report(out, tmp_path / "report", figures=False) / "index.md").read_text()
+    assert "fake-arc 50 s, fake-line 120 s" in index
+
+
+def test_broken_or_ambiguous_sources_are_refused_in_one_line(runs, tmp_path, uniform, capsys):
+    out = tmp_path / "merged"
+    _refused([str(runs / "a"), str(runs / "a"), "--out", str(out)], capsys, "given twice")
+    _refused([str(runs / "a"), str(runs / "c"), "--out", str(tmp_path / "no" / "such")], capsys, "does not exist")
+    other = tmp_path / "other-baseline"
+    run_compare(*args(uniform, "fake-checkpoints,fake-line")[:-2], "--paper-baseline", "fake-checkpoints",
+                "--out", other)
+    _refused([str(runs / "c"), str(other), "--out", str(out)], capsys, "different --paper-baseline")
+    for name, text in (("environment.json", "{cut"), ("solvers.json", "[1"), ("config.json", '{"solvers": "x"}')):
+        broken = tmp_path / f"broken-{name}"
+        shutil.copytree(runs / "a", broken)
+        (broken / name).write_text(text)
+        _refused([str(broken), str(runs / "c"), "--out", str(out)], capsys, str(broken))
+    assert not out.exists()

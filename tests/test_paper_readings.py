@@ -59,23 +59,33 @@ def test_readings_keep_their_levels_when_the_preset_takes_another_one(monkeypatc
 def test_run_skips_finished_folders_only(tmp_path, capsys, monkeypatch):
     calls = []
     monkeypatch.setattr(pr.subprocess, "run", lambda cmd: calls.append(cmd) or SimpleNamespace(returncode=0))
-    done = tmp_path / "paper-static" / "r3"
-    done.mkdir(parents=True)
-    (done / "config.json").write_text(json.dumps({"trials": 2}))
     rows = [_row(t, s) for t in range(2) for s in ("pinn:paper", "reference")]
-    (done / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    half = tmp_path / "paper-static" / "r4"
-    half.mkdir(parents=True)
-    (half / "config.json").write_text(json.dumps({"trials": 2}))
-    (half / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows[:3]))
+
+    def folder(name, rows, levels_of=None, epochs=10_000):
+        path = tmp_path / "paper-static" / name
+        path.mkdir(parents=True)
+        (path / "config.json").write_text(json.dumps({"trials": 2}))
+        resolved = {**config_of(pr.readings()[levels_of or name]["options"]), "epochs": epochs}
+        (path / "solvers.json").write_text(json.dumps({"pinn:paper": {"resolved_config": resolved}}))
+        (path / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+        return path
+
+    folder("r3", rows)
+    half = folder("r4", rows[:3])
+    other = folder("r6", rows, levels_of="r7")  # finished, but as another reading
+    short = folder("r8", rows, epochs=50)  # finished, but a quick check
     base = ["run", "--trials", "2", "--fields", "paper-static", "--out", str(tmp_path)]
-    assert pr.main([*base, "--only", "r3,r4,r5"]) == 0
+    assert pr.main([*base, "--only", "r3,r4,r5,r6,r8"]) == 0
     out = capsys.readouterr().out
     assert "r3 on paper-static: finished, skipped" in out
-    assert [c[c.index("--out") + 1] for c in calls] == [str(half), str(tmp_path / "paper-static" / "r5")]
+    assert [c[c.index("--out") + 1] for c in calls] == [str(half), str(tmp_path / "paper-static" / "r5"),
+                                                          str(other), str(short)]
     calls.clear()
     assert pr.main([*base[:2], "3", *base[3:], "--only", "r3"]) == 0  # more trials asked: runs on
     assert len(calls) == 1
+    calls.clear()
+    assert pr.main([*base, "--only", "r8", "--epochs", "50"]) == 0  # the quick check asked again: done
+    assert calls == []
 
 
 def test_every_reading_is_valid_distinct_and_given_to_compare_as_built():
