@@ -45,15 +45,16 @@ def test_design_is_a_valid_resolution_three_fraction_with_the_base_first():
 
 def test_readings_keep_their_levels_when_the_preset_takes_another_one(monkeypatch):
     before = pr.readings()
-    r7 = {pr.FACTORS[f][1]: v for f, v in before["r7"]["levels"].items()}
-    monkeypatch.setattr(pr, "preset_defaults", lambda: r7)  # as if PaperConfig's defaults were r7's
+    other = "r3" if pr.preset_reading() != "r3" else "r7"
+    values = {pr.FACTORS[f][1]: v for f, v in before[other]["levels"].items()}
+    monkeypatch.setattr(pr, "preset_defaults", lambda: values)  # as if PaperConfig's defaults were other's
     after = pr.readings()
-    assert pr.preset_reading() == "r7" and after["r7"]["options"] == {}
+    assert pr.preset_reading() == other and after[other]["options"] == {}
     for name, r in after.items():
         assert r["levels"] == before[name]["levels"]
-        assert {**r7, **r["options"]} == {pr.FACTORS[f][1]: v for f, v in r["levels"].items()}, name
-    assert after["r1"]["options"] == {"anneal_ref": "L1", "anneal_mode": "replace", "anneal_cap": 0.0,
-                                      "w_l10": 1.0}
+        assert {**values, **r["options"]} == {pr.FACTORS[f][1]: v for f, v in r["levels"].items()}, name
+    base = {pr.FACTORS[f][1]: v[2] for f, v in pr.FACTORS.items()}
+    assert after["r1"]["options"] == {k: v for k, v in base.items() if values[k] != v} != {}
 
 
 def test_run_skips_finished_folders_only(tmp_path, capsys, monkeypatch):
