@@ -108,6 +108,7 @@ class ShootingScipy(Solver):
                                                                    else " (no box constraint)")
         if walls:
             found += f", {info.get('n_boundary_extremals', 0)} with a boundary arc"
-        which = " (rides the wall)" if info.get("boundary_arc") else ""
+        which = " (rides the wall)" if info.get("boundary_arc") else (
+            f" (multiple shooting, {o.segments} arcs joined)" if info.get("answer") == "multiple shooting" else "")
         return SolverOutput("ok", f"{found}; cheapest J = {cost:.6g}{which} (residual {res:.1e})", traj, iters,
                             info, checkpoints=rec.checkpoints)

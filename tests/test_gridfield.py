@@ -299,6 +299,23 @@ def test_ponn_converges_on_the_radar_map_with_its_grid_check_tolerance():
     assert abs(ev.cost - ref.cost) <= 1e-4 * ref.cost
 
 
+def test_shooting_scipy_returns_the_joined_multiple_shooting_extremal_where_single_shooting_cannot_hold_it():
+    """Radar pair 1 of the benchmark: the single-arc polish of the multiple-shooting seed lands metres
+    off the goal (a loop through both discs was the answer, J 11.6); the joined arcs are the optimum."""
+    from mintex.compare import make_pairs
+    from mintex.pairs import default_min_separation
+
+    field = load_problem(f"{ROOT}/examples/radar.json").with_box_constraint(False)
+    start, goal = make_pairs(field, 2, 0, default_min_separation(field.workspace), None)[1]
+    prob = field.with_endpoints(start, goal)
+    out = solvers.get("shooting-scipy")(prob, None, {}).run(prob)
+    assert out.status == "ok" and out.info["answer"] == "multiple shooting", out.message
+    assert "arcs joined" in out.message
+    ev, ref = score(prob, out), score(prob, solvers.get("collocation")(prob, None, {}).run(prob))
+    assert ev.feasible and ev.terminal_miss < 1e-4
+    assert abs(max(ev.cost, ev.flown_cost) - ref.cost) <= 1e-5 * ref.cost
+
+
 @pytest.mark.parametrize("name", ["pinn-pair", "nn-pair"])
 def test_the_conditioned_networks_train_and_answer_on_a_gridded_field(name):
     """A small training (fast-marching teacher on the sampled field, the torch spline in the PMP

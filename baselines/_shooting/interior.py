@@ -4,7 +4,9 @@
 (:class:`mintex.baselines._shooting.static.StaticShooting` or
 :class:`mintex.baselines._shooting.costate.CostateShooting`), refines them all by batched Newton, adds
 the multiple-shooting seed, ranks the distinct converged extremals that stay in the box by cost
-and polishes the cheapest with ``least_squares``.  See docs/shooting.md (steps 1-4).
+and polishes the cheapest with ``least_squares``; the multiple-shooting solution itself, its arcs
+joined, is the answer when it is cheaper than every polished one (single shooting cannot hold an
+extremal whose end moves metres per 1e-4 rad of psi0).  See docs/shooting.md (steps 1-4).
 Given a :class:`mintex.trajectory.CheckpointRecorder` it records the cheapest Newton extremal
 ("newton", integrated at ``newton_rtol``) and each polished extremal that is the cheapest so far
 ("polish k"); neither changes the search.
@@ -101,9 +103,26 @@ def interior_extremal(method: ShootingMethod, problem: Problem, o: ShootingOptio
     if record is not None:
         record.add("newton", lambda: method.trajectory(problem, ranked[0][1], o.newton_rtol, o.n_out)[0])
     best, fails = _polished_best(method, problem, o, ranked, record)
+    joined = _joined_extremal(method, problem, o) if zm is not None else None
+    if joined is not None and (best is None or joined.cost < best.cost * (1 - 1e-6)):
+        best = joined
+        info["answer"] = "multiple shooting"
+        if record is not None:
+            record.add("multiple shooting", lambda: joined.trajectory)
     if best is None:
         return Interior(None, iters, info, f"polish failed on every converged extremal: {'; '.join(fails)}")
     return Interior(best, iters, info)
+
+
+def _joined_extremal(method: ShootingMethod, problem: Problem, o: ShootingOptions) -> Extremal | None:
+    """The multiple-shooting solution as one extremal of joined arcs (a method that offers it), kept
+    when it stays in the box: it is the answer where single shooting cannot hold that extremal."""
+    make = getattr(method, "multiple_shooting_extremal", None)
+    out = make(problem, o.rtol, o.tol, o.n_out) if make is not None else None
+    if out is None or (o.stay_in_workspace and not in_workspace(problem, out[0].x)):
+        return None
+    traj, cost, residual = out
+    return Extremal(cost, traj, residual)
 
 
 def _polished_best(method: ShootingMethod, problem: Problem, o: ShootingOptions, ranked, record=None):

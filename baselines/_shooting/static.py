@@ -107,6 +107,7 @@ class StaticShooting:
         self.opt = opt
         self.ode = HeadingODE(problem)  # compiled once per field
         self.graph = GraphSeed(problem, opt.graph_grid) if opt.graph_grid > 1 else None
+        self._ms = None  # the last multiple-shooting solution: (x0, xf, z)
 
     def candidates(self, problem: Problem) -> Candidates:
         o, ode = self.opt, self.ode.at(problem)
@@ -145,13 +146,12 @@ class StaticShooting:
         duration tf/K from nodes (x_j, psi_j); unknowns psi_0, (x_j, psi_j) for j >= 1 and tf;
         conditions: each arc ends on the next node (position and heading) and the last on the
         goal.  Splitting the path tames the sensitivity of x(tf) to psi0 (often 1e3-1e4 m/rad
-        on the paper field) that defeats single shooting.  Returns (psi0, tf) or None."""
-        from scipy.optimize import least_squares
-
+        on the paper field) that defeats single shooting.  Returns (psi0, tf) or None; the whole
+        solution is kept for :meth:`multiple_shooting_extremal`."""
         o, K = self.opt, self.opt.segments
+        self._ms = None
         if self.graph is None or K < 2:
             return None
-        ode = self.ode.at(problem)
         path = self.graph.path(problem.x0, problem.xf)
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
         s = np.linspace(0.0, arc[-1], 4 * K + 1)
@@ -160,15 +160,56 @@ class StaticShooting:
         nodes, heads = pts[::4][:K], np.unwrap(head[::4][:K])
         z0 = np.concatenate([[heads[0]], np.column_stack([nodes[1:], heads[1:]]).ravel(),
                              [arc[-1] / problem.speed]])
-        x0, goal = problem.x0, problem.xf
+        z = self._ms_solve(problem, z0, o.newton_rtol, o.ms_iter)
+        if z is None or z[1] > o.newton_tol:
+            return None
+        self._ms = (tuple(problem.x0), tuple(problem.xf), z[0])
+        return np.array([z[0][0], z[0][-1]])
+
+    def multiple_shooting_extremal(self, problem: Problem, rtol: float, tol: float, n_out: int):
+        """The multiple-shooting solution itself as an extremal: solved again at ``rtol`` until every
+        node and the goal are met within ``tol``, its K arcs integrated from their nodes and joined
+        (heading and position continuous within ``tol``).  Where the single-arc polish of its psi0
+        cannot hold the extremal (x(tf) moves metres per 1e-4 rad), this is still the extremal.
+        (Trajectory, cost, residual) or None."""
+        if self._ms is None or self._ms[:2] != (tuple(problem.x0), tuple(problem.xf)):
+            return None
+        K, ode = self.opt.segments, self.ode.at(problem)
+        z = self._ms_solve(problem, self._ms[2], rtol, self.opt.polish_iter)
+        if z is None or z[1] > tol:
+            return None
+        y0, tf = self._unpack(problem, z[0])
+        per = max(2, n_out // K)
+        t_arc = np.linspace(0.0, tf / K, per)
+        sol = ode.integrate_from(y0, tf / K, rtol, t_eval=t_arc)
+        if not sol.success:
+            return None
+        y = sol.y.reshape(4, K, per)  # (state, arc, time)
+        y[3] += np.concatenate([[0.0], np.cumsum(y[3, :-1, -1])])[:, None]  # running cost across arcs
+        keep = [slice(None) if j == K - 1 else slice(0, per - 1) for j in range(K)]
+        t = np.concatenate([j * tf / K + t_arc[keep[j]] for j in range(K)])
+        x = np.concatenate([y[:2, j, keep[j]].T for j in range(K)])
+        psi = np.concatenate([y[2, j, keep[j]] for j in range(K)])
+        return Trajectory(t, x, psi, static_costates(problem, x, psi)), float(y[3, -1, -1]), z[1]
+
+    def _unpack(self, problem: Problem, z):
+        K = self.opt.segments
+        y0 = np.empty((4, K))
+        y0[:2, 0], y0[2, 0] = problem.x0, z[0]
+        rest = z[1:-1].reshape(K - 1, 3)
+        y0[:2, 1:], y0[2, 1:] = rest[:, :2].T, rest[:, 2]
+        y0[3] = 0.0
+        return y0, z[-1]
+
+    def _ms_solve(self, problem: Problem, z0, rtol: float, max_nfev: int):
+        """Levenberg-Marquardt on the multiple-shooting conditions from z0: (z, max |residual|) or None."""
+        from scipy.optimize import least_squares
+
+        K, ode = self.opt.segments, self.ode.at(problem)
+        goal = problem.xf
 
         def unpack(z):
-            y0 = np.empty((4, K))
-            y0[:2, 0], y0[2, 0] = x0, z[0]
-            rest = z[1:-1].reshape(K - 1, 3)
-            y0[:2, 1:], y0[2, 1:] = rest[:, :2].T, rest[:, 2]
-            y0[3] = 0.0
-            return y0, z[-1]
+            return self._unpack(problem, z)
 
         n, h = z0.size, 1e-7
 
@@ -188,7 +229,7 @@ class StaticShooting:
             if not tf > 0:
                 return np.full(n, 1e3), np.eye(n)
             ys = [y0] + [unpack(z + h * np.eye(n)[l])[0] for l in range(n - 1)]
-            sol = ode.integrate_from(np.concatenate(ys, axis=1), tf / K, o.newton_rtol)
+            sol = ode.integrate_from(np.concatenate(ys, axis=1), tf / K, rtol)
             if not sol.success:
                 return np.full(n, 1e3), np.eye(n)
             ends = sol.y[:, -1].reshape(4, n, K)  # (state, copy, arc)
@@ -204,12 +245,12 @@ class StaticShooting:
 
         try:
             ls = least_squares(lambda z: evaluate(z)[0], z0, jac=lambda z: evaluate(z)[1], method="lm",
-                               max_nfev=o.ms_iter, xtol=1e-12, ftol=1e-12)
+                               max_nfev=max_nfev, xtol=1e-12, ftol=1e-12)
         except Exception:  # noqa: BLE001 - a failed seed is just no candidate
             return None
-        if not np.all(np.isfinite(ls.fun)) or np.abs(ls.fun).max() > o.newton_tol:
+        if not np.all(np.isfinite(ls.fun)):
             return None
-        return np.array([ls.x[0], ls.x[-1]])
+        return ls.x, float(np.abs(ls.fun).max())
 
     def step_limit(self, z):
         return np.column_stack([np.full(len(z), 0.3), 0.5 * z[:, 1]])
