@@ -85,8 +85,13 @@ class CostateShooting(CostateSystem):
     residuals and the returned trajectory are :class:`CostateSystem`'s."""
 
     def __init__(self, problem: Problem, opt: ShootingOptions):
+        from mintex.baselines._shooting.static import GraphSeed
+
         super().__init__(problem)
         self.opt = opt
+        # the grid seed of the multiple shooting: the field's snapshot at t = 0
+        self.graph = GraphSeed(problem, opt.graph_grid) if opt.graph_grid > 1 and opt.segments > 1 else None
+        self._ms = None  # the last multiple-shooting solution: (x0, xf, z)
 
     def candidates(self, problem: Problem) -> Candidates:
         o = self.opt
@@ -125,5 +130,136 @@ class CostateShooting(CostateSystem):
         return stacked_paths(sol, z[:, 2], 5, n)
 
     def multiple_shooting(self, problem: Problem):
-        """None: the graph-seeded multiple shooting is a static-field construction."""
-        return None
+        """Multiple shooting on the full system, seeded by the grid's least-cost path of the field at
+        t = 0: ``segments`` arcs of duration tf/K, arc j from time j tf/K; unknowns p(0), the interior
+        nodes (x_j, p_j) and tf; conditions: each arc ends on the next node (position and co-state),
+        the last on the goal, and H(tf) = 0.  Nodes start on the path with p = -(lam + c)/v times
+        its direction.  Returns (p1(0), p2(0), tf) or None; the solution is kept for
+        :meth:`multiple_shooting_extremal`."""
+        o, K = self.opt, self.opt.segments
+        self._ms = None
+        if self.graph is None:
+            return None
+        path = self.graph.path(problem.x0, problem.xf)
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+        s = np.linspace(0.0, arc[-1], 4 * K + 1)
+        pts = np.column_stack([np.interp(s, arc, path[:, i]) for i in range(2)])
+        head = np.arctan2(*np.gradient(pts, axis=0).T[::-1])
+        nodes, heads = pts[::4][:K], head[::4][:K]
+        tf0 = arc[-1] / problem.speed
+        c = threat.value(problem.field, nodes[:, 0], nodes[:, 1], np.arange(K) * tf0 / K)
+        pn = (problem.lam + c) / problem.speed
+        p = -np.column_stack([pn * np.cos(heads), pn * np.sin(heads)])
+        z0 = np.concatenate([p[0], np.column_stack([nodes[1:], p[1:]]).ravel(), [tf0]])
+        z = self._ms_solve(problem, z0, o.newton_rtol, o.ms_iter)
+        if z is None or z[1] > o.newton_tol:
+            return None
+        self._ms = (tuple(problem.x0), tuple(problem.xf), z[0])
+        return np.array([z[0][0], z[0][1], z[0][-1]])
+
+    def _unpack(self, problem: Problem, z):
+        K = self.opt.segments
+        y0 = np.zeros((5, K))
+        y0[:2, 0], y0[2:4, 0] = problem.x0, z[:2]
+        rest = z[2:-1].reshape(K - 1, 4)
+        y0[:4, 1:] = rest.T
+        return y0, z[-1]
+
+    def _ms_solve(self, problem: Problem, z0, rtol: float, max_nfev: int):
+        """Levenberg-Marquardt on the conditions from z0: (z, max |scaled residual|) or None."""
+        from scipy.optimize import least_squares
+
+        K, ode, f, v = self.opt.segments, self.ode.at(problem), problem.field, problem.speed
+        sc = self._h_scale(problem)  # H and the co-state jumps in metres
+        n = z0.size
+
+        def resid(y0, ends, tf):
+            jumps = ends[:4, :-1] - y0[:4, 1:]
+            jumps[2:] *= problem.distance / self.r0(problem)
+            xe = ends[:, -1]
+            ham = costate_hamiltonian(problem.lam, v, threat.value(f, xe[0], xe[1], tf), xe[2], xe[3])
+            return np.concatenate([jumps.T.ravel(), xe[:2] - problem.xf, [sc * ham]])
+
+        def arcs(zs):
+            """Ends (5, copy, arc) of the arcs of every row of zs, one stacked integration."""
+            y0s, t0s, tfs = [], [], []
+            for z in zs:
+                y0, tf = self._unpack(problem, z)
+                y0s.append(y0)
+                t0s.append(np.arange(K) * tf / K)
+                tfs.append(tf)
+            # arcs of different tf have different durations: integrate in units of the arc's duration
+            return y0s, np.array(tfs), np.concatenate(t0s)
+
+        def evaluate(z):
+            if not z[-1] > 0:
+                return np.full(n, 1e3), np.eye(n)
+            hs = 1e-7 * np.maximum(np.abs(z), 1e-3)
+            zs = [z] + [z + hs[k] * np.eye(n)[k] for k in range(n)]
+            y0s, tfs, t0 = arcs(zs)
+            ends = self._scaled_arcs(ode, np.concatenate(y0s, axis=1), t0, np.repeat(tfs / K, K), rtol)
+            if ends is None:
+                return np.full(n, 1e3), np.eye(n)
+            ends = ends.reshape(5, n + 1, K)
+            r = resid(y0s[0], ends[:, 0], tfs[0])
+            jac = np.column_stack([(resid(y0s[k + 1], ends[:, k + 1], tfs[k + 1]) - r) / hs[k] for k in range(n)])
+            return r, jac
+
+        cache: dict = {}
+
+        def cached(z):
+            key = tuple(z)
+            if key not in cache:
+                cache.clear()
+                cache[key] = evaluate(z)
+            return cache[key]
+
+        try:
+            ls = least_squares(lambda z: cached(z)[0], z0, jac=lambda z: cached(z)[1], method="lm",
+                               max_nfev=max_nfev, xtol=1e-12, ftol=1e-12)
+        except Exception:  # noqa: BLE001 - a failed seed is just no candidate
+            return None
+        if not np.all(np.isfinite(ls.fun)):
+            return None
+        return ls.x, float(np.abs(ls.fun).max())
+
+    @staticmethod
+    def _scaled_arcs(ode, y0, t0, durations, rtol, t_eval=None):
+        """Ends (5, M) of arcs of different durations: integrated in s = t / duration over [0, 1]."""
+        from scipy.integrate import solve_ivp
+
+        m = y0.shape[1]
+        f, z = ode.f, np.empty((m, 6))
+
+        def rhs(s, y):
+            z[:, 0] = t0 + s * durations
+            z[:, 1:] = y.reshape(5, m).T
+            return (f(z) * durations[:, None]).T.ravel()
+
+        sol = solve_ivp(rhs, (0.0, 1.0), y0.ravel(), method="DOP853", rtol=rtol, atol=rtol, t_eval=t_eval)
+        if not sol.success:
+            return None
+        return sol.y[:, -1].reshape(5, m) if t_eval is None else sol.y.reshape(5, m, -1)
+
+    def multiple_shooting_extremal(self, problem: Problem, rtol: float, tol: float, n_out: int):
+        """The multiple-shooting solution itself as an extremal, solved again at ``rtol`` to ``tol`` and
+        its K arcs joined (as :meth:`StaticShooting.multiple_shooting_extremal`): (Trajectory, cost,
+        residual) or None."""
+        if self._ms is None or self._ms[:2] != (tuple(problem.x0), tuple(problem.xf)):
+            return None
+        K, ode = self.opt.segments, self.ode.at(problem)
+        z = self._ms_solve(problem, self._ms[2], rtol, self.opt.polish_iter)
+        if z is None or z[1] > tol:
+            return None
+        y0, tf = self._unpack(problem, z[0])
+        per = max(2, n_out // K)
+        s = np.linspace(0.0, 1.0, per)
+        y = self._scaled_arcs(ode, y0, np.arange(K) * tf / K, np.full(K, tf / K), rtol, t_eval=s)
+        if y is None:
+            return None
+        y[4] += np.concatenate([[0.0], np.cumsum(y[4, :-1, -1])])[:, None]  # running cost across arcs
+        keep = [slice(None) if j == K - 1 else slice(0, per - 1) for j in range(K)]
+        t = np.concatenate([(j + s[keep[j]]) * tf / K for j in range(K)])
+        x = np.concatenate([y[:2, j, keep[j]].T for j in range(K)])
+        p = np.concatenate([y[2:4, j, keep[j]].T for j in range(K)])
+        return Trajectory(t, x, np.unwrap(np.arctan2(-p[:, 1], -p[:, 0])), p), float(y[4, -1, -1]), z[1]
