@@ -17,8 +17,8 @@ field; on the static field it is L1, r1's, so that reading runs on the time-vary
 A reading is given to compare as the options in which it differs from ``pinn --preset paper``
 (mintex/pinn/paper.py PaperConfig), so the design stays the same when the preset takes the closest
 reading; ``run`` skips the run folders that are finished as that reading (their network's resolved
-configuration has its levels).  A folder left unfinished across such a change of the preset is
-refused by ``compare --resume`` (its stored options differ): finish the screen before changing it.
+configuration has its levels), and continues an unfinished folder with the options it was begun
+with when they give the reading's levels (so a change of the preset does not stop ``--resume``).
 
 ``run``: per reading and field one resumable run folder ``OUT/<field>/<reading>`` of
 ``python -m mintex.compare --solvers pinn:paper,reference --preset paper --box-constraint false``
@@ -114,10 +114,30 @@ def level_text(factor: str, value) -> str:
     return "none" if factor in ("D", "G") and value == 0 else option_text(value)
 
 
+def stored_options(folder: Path, name: str, args) -> dict | None:
+    """The options a run folder of this reading was started with, when its network's resolved
+    configuration has the reading's levels and epochs (so ``--resume`` continues a folder begun under
+    other preset defaults); None otherwise."""
+    store = RunStore(folder)
+    try:
+        if not store.exists():
+            return None
+        opts = store.config()["options"][LABEL]
+        resolved = store.read_json("solvers.json")[LABEL]["resolved_config"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    levels = readings()[name]["levels"]
+    same = all(resolved.get(FACTORS[f][1]) == v for f, v in levels.items())
+    return opts if same and resolved.get("epochs") == (args.epochs or 10_000) else None
+
+
 def command(name: str, field: str, args) -> list[str]:
-    """The compare command of one reading on one field."""
+    """The compare command of one reading on one field (a folder begun as this reading keeps its options)."""
     r = readings()[name]
     opts = {**r["options"], **({"epochs": args.epochs} if args.epochs else {})}
+    kept = stored_options(Path(args.out) / field / name, name, args)
+    if kept is not None:
+        opts = kept
     cmd = [sys.executable, "-m", "mintex.compare", "--solvers", f"{LABEL},reference", "--preset", "paper",
            "--trials", str(args.trials), "--workers", str(args.workers), "--resume",
            "--timeout", f"{args.timeout:g}", "--box-constraint", "false", "--field", field,
