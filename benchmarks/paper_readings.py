@@ -17,8 +17,9 @@ field; on the static field it is L1, r1's, so that reading runs on the time-vary
 A reading is given to compare as the options in which it differs from ``pinn --preset paper``
 (mintex/pinn/paper.py PaperConfig), so the design stays the same when the preset takes the closest
 reading; ``run`` skips the run folders that are finished as that reading (their network's resolved
-configuration has its levels), and continues an unfinished folder with the options it was begun
-with when they give the reading's levels (so a change of the preset does not stop ``--resume``).
+configuration has its levels).  An unfinished folder begun under other preset defaults cannot be
+resumed (its stored options mean another configuration now): ``run`` says so and goes on with the next
+reading; delete the folder to run that reading again.
 
 ``run``: per reading and field one resumable run folder ``OUT/<field>/<reading>`` of
 ``python -m mintex.compare --solvers pinn:paper,reference --preset paper --box-constraint false``
@@ -114,30 +115,10 @@ def level_text(factor: str, value) -> str:
     return "none" if factor in ("D", "G") and value == 0 else option_text(value)
 
 
-def stored_options(folder: Path, name: str, args) -> dict | None:
-    """The options a run folder of this reading was started with, when its network's resolved
-    configuration has the reading's levels and epochs (so ``--resume`` continues a folder begun under
-    other preset defaults); None otherwise."""
-    store = RunStore(folder)
-    try:
-        if not store.exists():
-            return None
-        opts = store.config()["options"][LABEL]
-        resolved = store.read_json("solvers.json")[LABEL]["resolved_config"]
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-    levels = readings()[name]["levels"]
-    same = all(resolved.get(FACTORS[f][1]) == v for f, v in levels.items())
-    return opts if same and resolved.get("epochs") == (args.epochs or 10_000) else None
-
-
 def command(name: str, field: str, args) -> list[str]:
-    """The compare command of one reading on one field (a folder begun as this reading keeps its options)."""
+    """The compare command of one reading on one field."""
     r = readings()[name]
     opts = {**r["options"], **({"epochs": args.epochs} if args.epochs else {})}
-    kept = stored_options(Path(args.out) / field / name, name, args)
-    if kept is not None:
-        opts = kept
     cmd = [sys.executable, "-m", "mintex.compare", "--solvers", f"{LABEL},reference", "--preset", "paper",
            "--trials", str(args.trials), "--workers", str(args.workers), "--resume",
            "--timeout", f"{args.timeout:g}", "--box-constraint", "false", "--field", field,
@@ -176,11 +157,31 @@ def finished(folder: Path, name: str, args) -> bool:
     return all((t, s) in done for t in range(args.trials) for s in (LABEL, "reference"))
 
 
+def begun_otherwise(folder: Path, cmd: list[str]) -> bool:
+    """Whether the run folder holds a run whose stored options of the network differ from ``cmd``'s."""
+    from mintex.variants import parse_solver_options
+
+    store = RunStore(folder)
+    try:
+        if not store.exists():
+            return False
+        stored = store.config()["options"][LABEL]
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    items = [cmd[i + 1] for i, c in enumerate(cmd) if c == "--option"]
+    return parse_solver_options(items, [LABEL, "reference"])[LABEL] != stored
+
+
 def run(args) -> int:
     for name, field in selected(args):
         cmd = command(name, field, args)
-        if finished(Path(args.out) / field / name, name, args):
+        folder = Path(args.out) / field / name
+        if finished(folder, name, args):
             print(f"paper_readings: {name} on {field}: finished, skipped", flush=True)
+            continue
+        if begun_otherwise(folder, cmd):
+            print(f"paper_readings: {name} on {field}: begun under other preset defaults (its stored options "
+                  f"differ), not resumed; delete {folder} to run it again", flush=True)
             continue
         print("$", " ".join(["python", *cmd[1:]]), flush=True)
         if not args.dry_run:

@@ -230,23 +230,23 @@ def test_summary_ranks_the_readings_finished_on_both_fields(tmp_path, capsys):
     assert "Closest over both fields: r2 (not finished on both fields: r3," in both
 
 
-def test_a_folder_begun_under_other_preset_defaults_resumes_with_its_own_options(tmp_path, monkeypatch):
-    args = SimpleNamespace(trials=5, workers=2, timeout=3600.0, out=str(tmp_path), epochs=0)
-    begun = pr.readings()["r2"]["options"]
+def test_a_folder_begun_under_other_preset_defaults_is_not_resumed(tmp_path, capsys, monkeypatch):
+    """Its stored options meant another configuration under the old defaults: compare --resume would
+    train the new meaning into it.  run says so and goes on."""
+    calls = []
+    monkeypatch.setattr(pr.subprocess, "run", lambda cmd: calls.append(cmd) or SimpleNamespace(returncode=0))
+    other = "r7" if pr.preset_reading() != "r7" else "r3"
+    begun = {k: v for k, v in pr.readings()["r2"]["options"].items()}
     folder = tmp_path / "paper-static" / "r2"
     folder.mkdir(parents=True)
     (folder / "config.json").write_text(json.dumps({"trials": 5, "options": {"pinn:paper": begun}}))
-    resolved = {**config_of(begun), "epochs": 10_000}
-    (folder / "solvers.json").write_text(json.dumps({"pinn:paper": {"resolved_config": resolved}}))
-    other = "r7" if pr.preset_reading() != "r7" else "r3"
     values = {pr.FACTORS[f][1]: v for f, v in pr.readings()[other]["levels"].items()}
     monkeypatch.setattr(pr, "preset_defaults", lambda: values)
-    assert pr.readings()["r2"]["options"] != begun  # the new defaults would give other options
-    cmd = pr.command("r2", "paper-static", args)
-    items = [cmd[i + 1] for i, c in enumerate(cmd) if c == "--option"]
-    assert parse_solver_options(items, ["pinn:paper", "reference"])["pinn:paper"] == begun
-    resolved["anneal_cap"] = 0.0  # begun as another reading: the new options
-    (folder / "solvers.json").write_text(json.dumps({"pinn:paper": {"resolved_config": resolved}}))
-    cmd = pr.command("r2", "paper-static", args)
-    items = [cmd[i + 1] for i, c in enumerate(cmd) if c == "--option"]
-    assert parse_solver_options(items, ["pinn:paper", "reference"])["pinn:paper"] == pr.readings()["r2"]["options"]
+    assert pr.main(["run", "--fields", "paper-static", "--out", str(tmp_path), "--only", "r2,r3"]) == 0
+    assert "r2 on paper-static: begun under other preset defaults" in capsys.readouterr().out
+    assert [c[c.index("--out") + 1] for c in calls] == [str(tmp_path / "paper-static" / "r3")]
+    monkeypatch.undo()
+    calls.clear()
+    monkeypatch.setattr(pr.subprocess, "run", lambda cmd: calls.append(cmd) or SimpleNamespace(returncode=0))
+    assert pr.main(["run", "--fields", "paper-static", "--out", str(tmp_path), "--only", "r2"]) == 0
+    assert len(calls) == 1  # under the defaults it was begun with: resumed

@@ -113,7 +113,8 @@ def test_table_one_weights_are_the_papers():
     s, tv = paper_weights("static"), paper_weights("time_varying")
     assert [s[f"L{k}"] for k in range(1, 10)] == [100, 1, 1, 1, 50, 50, 1, 50, 50]
     assert [tv[f"L{k}"] for k in range(1, 10)] == [100, 0, 2, 2, 200, 200, 75, 50, 50]
-    assert s["L10"] == 1.0 == make_config("paper").w_l10 and make_config("paper").anneal
+    assert s["L10"] == 1.0 and make_config("paper").anneal
+    assert make_config("paper").w_l10 == 0.0  # reading r7 of the screen: no L10
 
 def test_options_are_checked_and_config_is_resolved():
     cls = solvers.get("pinn")

@@ -55,15 +55,19 @@ class PaperConfig:
     anneal: bool = True  # the paper's learning-rate annealing of the loss weights (paper: "we also implement")
     anneal_alpha: float = 0.9  # its moving-average factor on the old weight (paper)
     anneal_every: int = 10  # steps between weight updates (ours: Wang et al.'s code)
-    anneal_ref: str = "L1"  # the reference loss L1..L9 or "heaviest" (Table I's: L1 static, L5 time-varying)
-    # (ours: the Hamiltonian; the paper names no L_ref)
+    # The defaults of the six open choices below are reading r7 of the readings screen (docs/pinn.md,
+    # benchmarks/paper_readings.py), the closest to Tables II and III over both fields; ours, as the
+    # paper leaves them open.  Reading r1 (the preset before the screen): anneal_ref L1, anneal_mode
+    # replace, anneal_cap 0, w_l10 1.
+    anneal_ref: str = "L9"  # the reference loss L1..L9 or "heaviest" (Table I's: L1 static, L5 time-varying)
+    # (the paper names no L_ref)
     anneal_weighted: bool = False  # denominator mean|grad(lambda_k L_k)| as in Wang et al.'s code (paper: of L_k)
     anneal_terms: str = "all"  # the annealed terms: "all" (paper: k = 1..10) or a list of names and ranges,
     # e.g. "L8,L9" (Wang et al.), "L1-L9" (L10 keeps w_l10)
-    anneal_mode: str = "replace"  # lambda_k replaces Table I's w_k (starting there) or "multiply"-ies it
-    # (ours: the paper's loss has lambda_k alone)
-    anneal_cap: float = 0.0  # bound every annealed weight by anneal_cap x its Table I weight; 0 = none (ours)
-    w_l10: float = 1.0  # initial weight of the cost term L10 (ours: the paper gives none); 0 = no L10
+    anneal_mode: str = "multiply"  # lambda_k "replace"-s Table I's w_k (starting there; the paper's loss has
+    # lambda_k alone) or multiplies it
+    anneal_cap: float = 10.0  # bound every annealed weight by anneal_cap x its Table I weight; 0 = none
+    w_l10: float = 0.0  # initial weight of the cost term L10 (the paper gives none); 0 = no L10
     tf: str = "head"  # tf from a head on x0 ("head", ours), a free "scalar" or the state net's 4th "output"
     tol: float = 1e-3  # stop when every weighted-in unweighted L1-L9 is below tol (ours: "a minimum accuracy");
     # 0 = never stop early
