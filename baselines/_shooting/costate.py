@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from mintex.baselines._shooting.heading_sweep import Candidates, close_approaches
+from mintex.baselines._shooting.multiple import join_arcs, path_nodes, solve_lm
 from mintex.baselines._shooting.ode import CostateODE, stacked_paths
 
 from mintex import threat
@@ -140,13 +141,8 @@ class CostateShooting(CostateSystem):
         self._ms = None
         if self.graph is None:
             return None
-        path = self.graph.path(problem.x0, problem.xf)
-        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
-        s = np.linspace(0.0, arc[-1], 4 * K + 1)
-        pts = np.column_stack([np.interp(s, arc, path[:, i]) for i in range(2)])
-        head = np.arctan2(*np.gradient(pts, axis=0).T[::-1])
-        nodes, heads = pts[::4][:K], head[::4][:K]
-        tf0 = arc[-1] / problem.speed
+        nodes, heads, length = path_nodes(self.graph, problem, K)
+        tf0 = length / problem.speed
         c = threat.value(problem.field, nodes[:, 0], nodes[:, 1], np.arange(K) * tf0 / K)
         pn = (problem.lam + c) / problem.speed
         p = -np.column_stack([pn * np.cos(heads), pn * np.sin(heads)])
@@ -167,8 +163,6 @@ class CostateShooting(CostateSystem):
 
     def _ms_solve(self, problem: Problem, z0, rtol: float, max_nfev: int):
         """Levenberg-Marquardt on the conditions from z0: (z, max |scaled residual|) or None."""
-        from scipy.optimize import least_squares
-
         K, ode, f, v = self.opt.segments, self.ode.at(problem), problem.field, problem.speed
         sc = self._h_scale(problem)  # H and the co-state jumps in metres
         n = z0.size
@@ -205,23 +199,7 @@ class CostateShooting(CostateSystem):
             jac = np.column_stack([(resid(y0s[k + 1], ends[:, k + 1], tfs[k + 1]) - r) / hs[k] for k in range(n)])
             return r, jac
 
-        cache: dict = {}
-
-        def cached(z):
-            key = tuple(z)
-            if key not in cache:
-                cache.clear()
-                cache[key] = evaluate(z)
-            return cache[key]
-
-        try:
-            ls = least_squares(lambda z: cached(z)[0], z0, jac=lambda z: cached(z)[1], method="lm",
-                               max_nfev=max_nfev, xtol=1e-12, ftol=1e-12)
-        except Exception:  # noqa: BLE001 - a failed seed is just no candidate
-            return None
-        if not np.all(np.isfinite(ls.fun)):
-            return None
-        return ls.x, float(np.abs(ls.fun).max())
+        return solve_lm(evaluate, z0, max_nfev)
 
     @staticmethod
     def _scaled_arcs(ode, y0, t0, durations, rtol, t_eval=None):
@@ -257,9 +235,6 @@ class CostateShooting(CostateSystem):
         y = self._scaled_arcs(ode, y0, np.arange(K) * tf / K, np.full(K, tf / K), rtol, t_eval=s)
         if y is None:
             return None
-        y[4] += np.concatenate([[0.0], np.cumsum(y[4, :-1, -1])])[:, None]  # running cost across arcs
-        keep = [slice(None) if j == K - 1 else slice(0, per - 1) for j in range(K)]
-        t = np.concatenate([(j + s[keep[j]]) * tf / K for j in range(K)])
-        x = np.concatenate([y[:2, j, keep[j]].T for j in range(K)])
-        p = np.concatenate([y[2:4, j, keep[j]].T for j in range(K)])
-        return Trajectory(t, x, np.unwrap(np.arctan2(-p[:, 1], -p[:, 0])), p), float(y[4, -1, -1]), z[1]
+        t, states = join_arcs(y, np.array([(j + s) * tf / K for j in range(K)]), 4)
+        x, p = states[:2].T, states[2:4].T
+        return Trajectory(t, x, np.unwrap(np.arctan2(-p[:, 1], -p[:, 0])), p), float(states[4, -1]), z[1]

@@ -38,6 +38,8 @@ class ShootingMethod(Protocol):
     def endpoint(self, problem: Problem, z: np.ndarray, rtol: float, h: float = ...) -> tuple: ...
     def step_limit(self, z: np.ndarray) -> np.ndarray: ...
     def multiple_shooting(self, problem: Problem) -> np.ndarray | None: ...
+    def multiple_shooting_extremal(self, problem: Problem, rtol: float, tol: float, n_out: int) -> tuple | None:
+        ...  # (Trajectory, cost, residual) of its joined arcs, or None
     def same(self, a: np.ndarray, b: np.ndarray) -> bool: ...
     def paths(self, problem: Problem, z: np.ndarray, rtol: float, n: int = ...) -> list: ...
     def trajectory(self, problem: Problem, z: np.ndarray, rtol: float, n_out: int) -> tuple[Trajectory, float]: ...
@@ -115,10 +117,9 @@ def interior_extremal(method: ShootingMethod, problem: Problem, o: ShootingOptio
 
 
 def _joined_extremal(method: ShootingMethod, problem: Problem, o: ShootingOptions) -> Extremal | None:
-    """The multiple-shooting solution as one extremal of joined arcs (a method that offers it), kept
-    when it stays in the box: it is the answer where single shooting cannot hold that extremal."""
-    make = getattr(method, "multiple_shooting_extremal", None)
-    out = make(problem, o.rtol, o.tol, o.n_out) if make is not None else None
+    """The multiple-shooting solution as one extremal of joined arcs, kept when it stays in the box: it
+    is the answer where single shooting cannot hold that extremal."""
+    out = method.multiple_shooting_extremal(problem, o.rtol, o.tol, o.n_out)
     if out is None or (o.stay_in_workspace and not in_workspace(problem, out[0].x)):
         return None
     traj, cost, residual = out

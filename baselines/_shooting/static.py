@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from mintex.baselines._shooting.heading_sweep import Candidates, heading_sweep
+from mintex.baselines._shooting.multiple import join_arcs, path_nodes, solve_lm
 from mintex.baselines._shooting.ode import HeadingODE, stacked_paths, static_costates
 
 from mintex import threat
@@ -152,14 +153,10 @@ class StaticShooting:
         self._ms = None
         if self.graph is None or K < 2:
             return None
-        path = self.graph.path(problem.x0, problem.xf)
-        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
-        s = np.linspace(0.0, arc[-1], 4 * K + 1)
-        pts = np.column_stack([np.interp(s, arc, path[:, i]) for i in range(2)])
-        head = np.arctan2(*np.gradient(pts, axis=0).T[::-1])
-        nodes, heads = pts[::4][:K], np.unwrap(head[::4][:K])
+        nodes, heads, length = path_nodes(self.graph, problem, K)
+        heads = np.unwrap(heads)
         z0 = np.concatenate([[heads[0]], np.column_stack([nodes[1:], heads[1:]]).ravel(),
-                             [arc[-1] / problem.speed]])
+                             [length / problem.speed]])
         z = self._ms_solve(problem, z0, o.newton_rtol, o.ms_iter)
         if z is None or z[1] > o.newton_tol:
             return None
@@ -185,12 +182,9 @@ class StaticShooting:
         if not sol.success:
             return None
         y = sol.y.reshape(4, K, per)  # (state, arc, time)
-        y[3] += np.concatenate([[0.0], np.cumsum(y[3, :-1, -1])])[:, None]  # running cost across arcs
-        keep = [slice(None) if j == K - 1 else slice(0, per - 1) for j in range(K)]
-        t = np.concatenate([j * tf / K + t_arc[keep[j]] for j in range(K)])
-        x = np.concatenate([y[:2, j, keep[j]].T for j in range(K)])
-        psi = np.concatenate([y[2, j, keep[j]] for j in range(K)])
-        return Trajectory(t, x, psi, static_costates(problem, x, psi)), float(y[3, -1, -1]), z[1]
+        t, states = join_arcs(y, np.array([j * tf / K + t_arc for j in range(K)]), 3)
+        x, psi = states[:2].T, states[2]
+        return Trajectory(t, x, psi, static_costates(problem, x, psi)), float(states[3, -1]), z[1]
 
     def _unpack(self, problem: Problem, z):
         K = self.opt.segments
@@ -203,8 +197,6 @@ class StaticShooting:
 
     def _ms_solve(self, problem: Problem, z0, rtol: float, max_nfev: int):
         """Levenberg-Marquardt on the multiple-shooting conditions from z0: (z, max |residual|) or None."""
-        from scipy.optimize import least_squares
-
         K, ode = self.opt.segments, self.ode.at(problem)
         goal = problem.xf
 
@@ -217,14 +209,9 @@ class StaticShooting:
             r = [end[:2, :-1] - y0[:2, 1:], _wrap(end[2, :-1] - y0[2, 1:])[None, :]]
             return np.concatenate([np.vstack(r).T.ravel(), end[:2, -1] - goal])
 
-        cache: dict = {}
-
         def evaluate(z):
             """Residual and Jacobian together: the base arcs and one perturbed copy per
             unknown but tf go in one stacked integration; d/dtf of an arc's end is f(end)/K."""
-            key = tuple(z)
-            if key in cache:
-                return cache[key]
             y0, tf = unpack(z)
             if not tf > 0:
                 return np.full(n, 1e3), np.eye(n)
@@ -239,18 +226,9 @@ class StaticShooting:
                 jac[:, l] = (resid(ys[l + 1], ends[:, l + 1]) - r) / h
             dend = ode.rhs(0.0, ends[:, 0].ravel()).reshape(4, K) / K
             jac[:, -1] = resid(y0, ends[:, 0] + dend) - r
-            cache.clear()
-            cache[key] = (r, jac)
             return r, jac
 
-        try:
-            ls = least_squares(lambda z: evaluate(z)[0], z0, jac=lambda z: evaluate(z)[1], method="lm",
-                               max_nfev=max_nfev, xtol=1e-12, ftol=1e-12)
-        except Exception:  # noqa: BLE001 - a failed seed is just no candidate
-            return None
-        if not np.all(np.isfinite(ls.fun)):
-            return None
-        return ls.x, float(np.abs(ls.fun).max())
+        return solve_lm(evaluate, z0, max_nfev)
 
     def step_limit(self, z):
         return np.column_stack([np.full(len(z), 0.3), 0.5 * z[:, 1]])
