@@ -30,23 +30,26 @@ REAL = [e.name for e in solvers.entries() if not e.module.startswith("tests.")]
 
 
 @pytest.mark.timeout(600)
+@pytest.mark.parametrize("box", [True, False], ids=["box", "nobox"])
 @pytest.mark.parametrize("name", REAL)
-def test_every_registered_solver_solves_a_tiny_problem(name):
+def test_every_registered_solver_solves_a_tiny_problem(name, box):
+    """Both formulations: the workspace as a state constraint, and the paper's (it only frames the pair)."""
     entry = solvers.discover()[name]
     if not entry.available:
         pytest.skip(entry.reason)
     cls = entry.cls
     assert cls.name and cls.description and cls.handles
     preset = "smoke" if "smoke" in cls.presets else None
-    solver = cls(TINY, preset, {})
-    out = solver.run(TINY)  # what every runner calls: solve() with the contract enforced
-    ev = score(TINY, out)
+    prob = TINY.with_box_constraint(box)
+    solver = cls(prob, preset, {})
+    out = solver.run(prob)  # what every runner calls: solve() with the contract enforced
+    ev = score(prob, out)
     assert out.status == "ok", out.message
     assert np.isfinite(ev.cost) and np.isfinite(ev.terminal_miss)
     assert set(ev.residuals) == {f"L{k}" for k in range(1, 10)}
     assert out.info["cpu_s"] >= 0
     # Lower bound: no path is shorter than the straight line and c >= base everywhere.
-    assert ev.cost >= TINY.field.base * TINY.distance / TINY.speed - 1e-9
+    assert ev.cost >= prob.field.base * prob.distance / prob.speed - 1e-9
 
 
 def test_unavailable_and_broken_solvers_are_listed_not_raised():
