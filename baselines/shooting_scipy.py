@@ -36,6 +36,7 @@ class ShootingOptions:
     max_candidates: int = 8  # candidates refined per solve, cheapest crossings first
     max_iter: int = 40  # damped Newton steps per candidate
     tol: float = 1e-6  # converged: polished terminal miss [m] (and scaled |H(tf)|) below this
+    accept_tol: float = 1e-4  # fallback: when no extremal reaches tol, the cheapest polished below this
     rtol: float = 1e-10  # integration tolerance of the polish and the returned trajectory
     newton_tol: float = 1e-4  # residual at which the batched Newton hands a candidate to the polish
     newton_rtol: float = 1e-7  # integration tolerance of the batched Newton
@@ -109,6 +110,8 @@ class ShootingScipy(Solver):
         if walls:
             found += f", {info.get('n_boundary_extremals', 0)} with a boundary arc"
         which = " (rides the wall)" if info.get("boundary_arc") else (
-            f" (multiple shooting, {o.segments} arcs joined)" if info.get("answer") == "multiple shooting" else "")
+            f" (multiple shooting, {o.segments} arcs joined)" if info.get("answer") == "multiple shooting" else
+            f" (polished only to accept_tol = {o.accept_tol:g}: no extremal reached tol = {o.tol:g})"
+            if info.get("answer") == "loose polish" else "")
         return SolverOutput("ok", f"{found}; cheapest J = {cost:.6g}{which} (residual {res:.1e})", traj, iters,
                             info, checkpoints=rec.checkpoints)

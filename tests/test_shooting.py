@@ -91,6 +91,21 @@ def test_shooting_scipy_forced_failure_is_reported_not_raised():
     assert out.trajectory is None
 
 
+def test_shooting_scipy_takes_a_loosely_polished_extremal_only_when_none_reaches_tol():
+    """tol = 1e-16 m is out of reach: no polish and no joined multiple shooting passes it.  Below
+    accept_tol the cheapest polished extremal is the answer, and says so; with accept_tol as tight, none."""
+    strict = solver("shooting-scipy", PEAK, tol=1e-16, accept_tol=1e-16).solve(PEAK)
+    assert strict.status == "failed" and "polish failed on every converged extremal" in strict.message
+    out = solver("shooting-scipy", PEAK, tol=1e-16).solve(PEAK)
+    assert out.status == "ok", out.message
+    assert out.info["answer"] == "loose polish" and 1e-16 < out.info["residual"] <= 1e-4
+    assert "polished only to accept_tol" in out.message
+    tight = solver("shooting-scipy", PEAK).solve(PEAK)
+    assert tight.info.get("answer") != "loose polish"
+    peak_detour_cost = score(PEAK, tight).cost
+    assert abs(score(PEAK, out).cost - peak_detour_cost) <= 1e-9 * peak_detour_cost
+
+
 def test_shooting_gekko_forced_failure_carries_gekkos_message():
     out = solver("shooting-gekko", PEAK, guesses=1, max_iter=1).solve(PEAK)
     assert out.status == "failed"

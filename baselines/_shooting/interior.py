@@ -6,7 +6,9 @@
 the multiple-shooting seed, ranks the distinct converged extremals that stay in the box by cost
 and polishes the cheapest with ``least_squares``; the multiple-shooting solution itself, its arcs
 joined, is the answer when it is cheaper than every polished one (single shooting cannot hold an
-extremal whose end moves metres per 1e-4 rad of psi0).  See docs/shooting.md (steps 1-4).
+extremal whose end moves metres per 1e-4 rad of psi0).  When neither reaches ``tol``, the cheapest
+extremal polished to ``accept_tol`` is the answer (``info["answer"] = "loose polish"``).
+See docs/shooting.md (steps 1-4).
 Given a :class:`mintex.trajectory.CheckpointRecorder` it records the cheapest Newton extremal
 ("newton", integrated at ``newton_rtol``) and each polished extremal that is the cheapest so far
 ("polish k"); neither changes the search.
@@ -104,13 +106,16 @@ def interior_extremal(method: ShootingMethod, problem: Problem, o: ShootingOptio
     ranked.sort(key=lambda cz: cz[0])
     if record is not None:
         record.add("newton", lambda: method.trajectory(problem, ranked[0][1], o.newton_rtol, o.n_out)[0])
-    best, fails = _polished_best(method, problem, o, ranked, record)
+    best, loose, fails = _polished_best(method, problem, o, ranked, record)
     joined = _joined_extremal(method, problem, o) if zm is not None else None
     if joined is not None and (best is None or joined.cost < best.cost * (1 - 1e-6)):
         best = joined
         info["answer"] = "multiple shooting"
         if record is not None:
             record.add("multiple shooting", lambda: joined.trajectory)
+    if best is None and loose is not None:
+        best = loose  # LM stopped on xtol short of tol (seen on gridded time-varying fields)
+        info["answer"] = "loose polish"
     if best is None:
         return Interior(None, iters, info, f"polish failed on every converged extremal: {'; '.join(fails)}")
     return Interior(best, iters, info)
@@ -128,21 +133,27 @@ def _joined_extremal(method: ShootingMethod, problem: Problem, o: ShootingOption
 
 def _polished_best(method: ShootingMethod, problem: Problem, o: ShootingOptions, ranked, record=None):
     """Polish the cheapest of ``ranked`` [(coarse cost, z)] (at most ``polish``, none far dearer than
-    a polished one): (the cheapest polished :class:`Extremal` in the box or None, why each failed)."""
-    best, fails = None, []
+    a polished one): (the cheapest :class:`Extremal` in the box polished to ``tol`` or None, the
+    cheapest polished only to ``accept_tol`` or None, why each failed ``tol``)."""
+    best, loose, fails = None, None, []
     for i, (cost0, zi) in enumerate(ranked[:max(1, o.polish)]):
         if best is not None and cost0 > best.cost * (1 + 1e-2):
             break  # far dearer than a polished extremal: polishing cannot make it the cheapest
         pol = polish(method.endpoint, problem, zi, o.rtol, o.polish_iter)
         if pol.residual > o.tol:
             fails.append(pol.message)
-            continue
+            if pol.residual > o.accept_tol:
+                continue
         traj, cost = method.trajectory(problem, pol.z, o.rtol, o.n_out)
         if o.stay_in_workspace and not in_workspace(problem, traj.x):
             fails.append("polished extremal leaves the workspace")
+            continue
+        if pol.residual > o.tol:
+            if loose is None or cost < loose.cost:
+                loose = Extremal(cost, traj, pol.residual)
             continue
         if best is None or cost < best.cost:
             best = Extremal(cost, traj, pol.residual)
             if record is not None:
                 record.add(f"polish {i + 1}", lambda traj=traj: traj)
-    return best, fails
+    return best, loose, fails
