@@ -5,7 +5,7 @@ TRIALS  ?= 50
 export PYTHONUNBUFFERED := 1
 
 .PHONY: install test lint benchmark benchmark-static benchmark-tv benchmark-box benchmark-box-static benchmark-box-tv benchmark-x0 benchmark-paper benchmark-paper-readings benchmark-repeats \
-        smoke bench-classical bench-conditioned bench-invariance benchmark-pinn benchmark-pinn-static benchmark-pinn-tv \
+        smoke bench-classical bench-conditioned bench-invariance bench-grid-cost benchmark-pinn benchmark-pinn-static benchmark-pinn-tv \
         benchmark-pinn-nobox benchmark-pinn-nobox-static benchmark-pinn-nobox-tv clean
 
 install: $(STAMP)
@@ -176,6 +176,10 @@ bench-conditioned: $(STAMP)
 CASES ?= 2
 bench-invariance: $(STAMP)
 	$(PY) benchmarks/invariance.py --cases $(CASES) --fields paper-static,paper-time-varying,random:1
+
+# The cost of a gridded field against the peak sum it samples (numpy, torch, CasADi, a PINN step): seconds.
+bench-grid-cost: $(STAMP)
+	$(PY) benchmarks/grid_cost.py
 
 clean:
 	rm -rf .pytest_cache .ruff_cache reports/smoke runs/smoke

@@ -4,7 +4,9 @@ losses' pair) and CasADi (a collocation-sized NLP's function), on the same point
     python benchmarks/grid_cost.py [--points 100000] [--n 181] [--repeats 5]
 
 Prints a markdown table: per backend the median time of an evaluation of c and grad c for paper-static
-and for grid:paper-static@N, and their ratio.
+and for grid:paper-static@N, and their ratio.  The "torch, PINN step" column is what a PINN's
+training step asks of the field: c, grad c and dc/dt (:func:`mintex.threat.derivatives`) at 8 x 200
+points that carry gradients, and the backward pass of a loss built on them (milliseconds per step).
 """
 
 from __future__ import annotations
@@ -32,6 +34,18 @@ def median_time(fn, repeats):
     return float(np.median(out))
 
 
+STEPS = 20  # PINN steps per timed call
+
+
+def pinn_step(field, torch):
+    """``STEPS`` forward and backward passes of c, grad c and dc/dt at 8 x 200 points with gradients."""
+    x = torch.tensor(np.random.default_rng(1).uniform(-15, 15, (8, 200, 2)), requires_grad=True)
+    t = torch.linspace(0.0, 2.0, 200).expand(8, 200)
+    for _ in range(STEPS):
+        c, c1, c2, ct = threat.derivatives(field, x[..., 0], x[..., 1], t)
+        (c ** 2 + c1 ** 2 + c2 ** 2 + ct ** 2).sum().backward()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--points", type=int, default=100_000)
@@ -55,14 +69,14 @@ def main(argv=None) -> int:
         pts = p[:201].T
         cas = lambda fun=fun, pts=pts: [fun(pts) for _ in range(200)]  # noqa: E731
         rows.append((name, median_time(both, args.repeats), median_time(tboth, args.repeats),
-                     median_time(cas, args.repeats)))
+                     median_time(cas, args.repeats), median_time(lambda f=f: pinn_step(f, torch), args.repeats)))
     print(f"c and grad c at {args.points} points (numpy, torch, CPU s, 1 thread); CasADi: 200 calls on "
           "201 points (a collocation mesh)\n")
-    print("| field | numpy s | torch s | CasADi s |\n|---|---|---|---|")
+    print("| field | numpy s | torch s | CasADi s | torch, PINN step ms |\n|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r[0]} | {r[1]:.3f} | {r[2]:.3f} | {r[3]:.3f} |")
+        print(f"| {r[0]} | {r[1]:.3f} | {r[2]:.3f} | {r[3]:.3f} | {r[4] * 1e3 / STEPS:.2f} |")
     g, a = rows[1], rows[0]
-    print(f"| ratio grid / peaks | {g[1] / a[1]:.2f} | {g[2] / a[2]:.2f} | {g[3] / a[3]:.2f} |")
+    print("| ratio grid / peaks | " + " | ".join(f"{g[k] / a[k]:.2f}" for k in range(1, 5)) + " |")
     return 0
 
 

@@ -114,12 +114,17 @@ def _sum_gradient(w, g, d1, d2, lam):
 
 def _grid_part(field: Field, x1, x2, t, order):
     """base (order 0) + scale * the spline's derivative of ``order`` for a gridded field."""
+    return _grid_parts(field, x1, x2, t, (order,))[0]
+
+
+def _grid_parts(field: Field, x1, x2, t, orders):
+    """:func:`_grid_part` for each of ``orders``, numpy and torch ones in one spline evaluation."""
     sp = field.grid.spline
     name = getattr(_backend(x1, x2, t), "__name__", "")
     if name not in ("numpy", "torch", "casadi"):
         raise TypeError("gridded fields have no Gekko form")
-    s = sp.casadi(x1, x2, t, order) if name == "casadi" else sp.evaluate(x1, x2, t, order)
-    return field.scale * s + (field.base if not any(order) else 0.0)
+    s = [sp.casadi(x1, x2, t, o) for o in orders] if name == "casadi" else sp.evaluate_many(x1, x2, t, orders)
+    return [field.scale * si + (field.base if not any(o) else 0.0) for si, o in zip(s, orders)]
 
 
 def value(field: Field, x1, x2, t=0.0):
@@ -138,7 +143,7 @@ def value(field: Field, x1, x2, t=0.0):
 def gradient(field: Field, x1, x2, t=0.0):
     """(dc/dx1, dc/dx2) at (x, t)."""
     if field.grid is not None:
-        return _grid_part(field, x1, x2, t, (1, 0, 0)), _grid_part(field, x1, x2, t, (0, 1, 0))
+        return tuple(_grid_parts(field, x1, x2, t, ((1, 0, 0), (0, 1, 0))))
     if _torch_input(field, x1, x2, t):
         w, _, g, d1, d2, lam = _stacked(field, x1, x2, t)
         return _sum_gradient(w, g, d1, d2, lam)
@@ -167,7 +172,9 @@ def time_derivative(field: Field, x1, x2, t=0.0):
 
 def derivatives(field: Field, x1, x2, t=0.0):
     """(c, dc/dx1, dc/dx2, dc/dt) in one pass over the peaks (the PINN losses need all four)."""
-    if field.grid is not None or not _torch_input(field, x1, x2, t):
+    if field.grid is not None:
+        return tuple(_grid_parts(field, x1, x2, t, ((0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1))))
+    if not _torch_input(field, x1, x2, t):
         return (value(field, x1, x2, t), *gradient(field, x1, x2, t), time_derivative(field, x1, x2, t))
     w, dw, g, d1, d2, lam = _stacked(field, x1, x2, t)
     c = _sum_value(field, w, g)
@@ -181,9 +188,9 @@ def second_derivatives(field: Field, x1, x2, t=0.0):
     the PMP residuals need the Hessian; the formula is :func:`_peak`'s, differentiated by hand and
     tested against :func:`gradient` and finite differences; a gridded field's from its spline)."""
     if field.grid is not None:
-        d = {o: _grid_part(field, x1, x2, t, o) for o in
-             ((0, 0, 0), (1, 0, 0), (0, 1, 0), (2, 0, 0), (1, 1, 0), (0, 2, 0), (0, 0, 1), (1, 0, 1), (0, 1, 1),
-              (0, 0, 2))}
+        orders = ((0, 0, 0), (1, 0, 0), (0, 1, 0), (2, 0, 0), (1, 1, 0), (0, 2, 0), (0, 0, 1), (1, 0, 1),
+                  (0, 1, 1), (0, 0, 2))
+        d = dict(zip(orders, _grid_parts(field, x1, x2, t, orders)))
         return (d[0, 0, 0], (d[1, 0, 0], d[0, 1, 0]), (d[2, 0, 0], d[1, 1, 0], d[0, 2, 0]), d[0, 0, 1],
                 (d[1, 0, 1], d[0, 1, 1]), d[0, 0, 2])
     arr = field.arrays
