@@ -73,6 +73,26 @@ def test_numpy_torch_and_casadi_give_the_same_values_and_derivatives(kind):
 
 
 @pytest.mark.parametrize("kind", ["static", "time_varying"])
+def test_every_derivative_of_the_fused_evaluation_matches_casadis_derivative_spline(kind):
+    """evaluate_many differentiates the B-spline basis; casadi.bspline evaluates the derivative spline
+    (differenced coefficients, one degree lower): two constructions, one answer, up to order 2 per axis."""
+    import casadi as ca
+    import torch
+
+    sp = FIELDS[kind].grid.spline
+    x1, x2, t = points()
+    orders = [o for o in np.ndindex(3, 3, 3) if sum(o) <= 3 and (kind == "time_varying" or not o[2])]
+    got = sp.evaluate_many(x1, x2, t, orders)
+    tgot = sp.evaluate_many(*(torch.tensor(v) for v in (x1, x2, t)), orders)
+    X = ca.MX.sym("X", 3, x1.size)
+    fun = ca.Function("f", [X], [sp.casadi(X[0, :], X[1, :], X[2, :], o) for o in orders])
+    for o, g, tg, w in zip(orders, got, tgot, fun(np.vstack([x1, x2, t]))):
+        w = np.asarray(w).ravel()
+        scale = max(1.0, np.abs(w).max())
+        assert np.abs(g - w).max() <= 1e-10 * scale and np.abs(tg.numpy() - w).max() <= 1e-10 * scale, o
+
+
+@pytest.mark.parametrize("kind", ["static", "time_varying"])
 def test_derivatives_agree_with_finite_differences(kind):
     f = FIELDS[kind]
     x1, x2, t = points()
