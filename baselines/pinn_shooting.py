@@ -1,22 +1,23 @@
-"""``pinn-shooting``: the per-pair PINN's answer polished into an extremal, never worse than the PINN.
+"""``pinn-shooting``: the per-pair PINN's answers polished into extremals, never worse than the PINN.
 
 The PINN of :mod:`mintex.pinn.recipes` (preset ``fast`` or ``smoke``, the solver's preset) is trained
-on the pair, and its answer (its cheapest feasible checkpoint, :mod:`mintex.pinn.keep`, as ``pinn``
-returns it) is polished on the PMP system:
+on the pair.  Its answer (its cheapest feasible checkpoint, :mod:`mintex.pinn.keep`, as ``pinn``
+returns it) and, with ``polish_from=checkpoints`` (default), every other checkpoint of its PMP
+training are polished on the PMP system, and the cheapest feasible extremal is kept:
 
 - ``polish=bvp`` (default): its whole trajectory (x, p, tf) seeds a collocation solve of the boundary
   value problem (:mod:`mintex.baselines._shooting.bvp`, ``scipy.integrate.solve_bvp``);
 - ``polish=lm``: its p(0) and tf seed a Levenberg-Marquardt polish of the co-state single-shooting
   residual (:mod:`mintex.baselines._shooting.costate`), the authors' follow-up.
 
-When the polish fails, is infeasible (the evaluator's replay), leaves the box where the box
-constrains, or costs more, the PINN's own answer is returned and the message and ``info["answer"]``
+When every polish fails, is infeasible (the evaluator's replay) or leaves the box where the box
+constrains, or the best costs more, the PINN's own answer is returned and the message and ``info["answer"]``
 say so (``fallback=false``: a failure row instead, to measure the polish alone).  ``guess=line``
 starts from the flat-field straight line instead (no PINN, no fallback); options ``pinn_<name>`` go to
 the PINN's config.
 
     python -m mintex.solve problem.json --solver pinn-shooting [--preset fast|smoke]
-        [--option polish=lm] [--option guess=line] [--option pinn_width=32]
+        [--option polish=lm] [--option polish_from=answer] [--option guess=line] [--option pinn_width=32]
 
 See docs/shooting.md (``pinn-shooting``).
 """
@@ -35,6 +36,7 @@ from mintex.baselines._shooting.newton import polish
 from mintex import threat
 from mintex.evaluate import replay_check, wall_clearance
 from mintex.options import OptionError, build_config, check_choice
+from mintex.pinn.keep import UNTRAINED
 from mintex.pmp import analytic_costate
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
@@ -47,6 +49,9 @@ PREFIX = "pinn_"
 class PinnShootingOptions:
     guess: str = "pinn"  # "pinn" (train the per-pair PINN) or "line" (the straight line, flat-field co-states)
     polish: str = "bvp"  # "bvp": collocation of the whole guess (solve_bvp); "lm": single shooting from p(0), tf
+    polish_from: str = "checkpoints"  # "checkpoints": the PINN's answer and its other PMP-trained checkpoints
+    #   (the cheapest feasible extremal); "answer": its answer alone.  Measured on the paper-static pairs: the
+    #   refinement can wreck a candidate whose checkpoints still polish into the best extremal (docs/shooting.md)
     fallback: bool = True  # return the PINN's answer when the polish fails, is infeasible or costs more
     bvp_nodes: int = 101  # bvp: initial mesh nodes (the guess sampled evenly in t / tf)
     bvp_tol: float = 1e-6  # bvp: solve_bvp's tol and bc_tol
@@ -79,8 +84,8 @@ class PinnShooting(Solver):
     option_bounds = {"max_nfev": 1, "n_out": 2, "bvp_nodes": 3, "bvp_max_nodes": 3}
     seed_option = "pinn_seed"  # the PINN guess's torch seed (mintex.solvers.Solver)
     seed_at_solve = True  # each solve trains its PINN from scratch
-    description = ("per-pair PINN's answer polished on the PMP system (solve_bvp from its whole trajectory, or "
-                   "LM shooting from its p(0)); the PINN's answer when the polish fails or costs more")
+    description = ("per-pair PINN's answer and checkpoints polished on the PMP system (solve_bvp from each whole "
+                   "trajectory, or LM shooting from its p(0)); the PINN's answer when no polish is cheaper")
 
     @classmethod
     def seed_key(cls, options):
@@ -97,6 +102,7 @@ class PinnShooting(Solver):
                            owner=cls.name)
         check_choice("guess", cfg.guess, ("pinn", "line"))
         check_choice("polish", cfg.polish, ("bvp", "lm"))
+        check_choice("polish_from", cfg.polish_from, ("checkpoints", "answer"))
         for key in ("tol", "rtol", "bvp_tol"):
             if not getattr(cfg, key) > 0:
                 raise OptionError(f"option {key} = {getattr(cfg, key)!r}: must be > 0")
@@ -154,7 +160,7 @@ class PinnShooting(Solver):
         return traj, res.checkpoints
 
     def _polish(self, problem: Problem, guess: Trajectory, info: dict):
-        """(the polished extremal or None, why not, iterations)."""
+        """(the polished extremal or None, why not, iterations); the polish's record goes into ``info``."""
         o = self.cfg
         if o.polish == "bvp":
             r = polish_bvp(problem, guess, nodes=o.bvp_nodes, tol=o.bvp_tol, max_nodes=o.bvp_max_nodes,
@@ -175,6 +181,35 @@ class PinnShooting(Solver):
             return None, f"the converged extremal cannot be integrated: {why}", pol.nfev
         return traj, "", pol.nfev
 
+    def _guesses(self, guess: Trajectory, checkpoints, info: dict) -> list:
+        """(label, trajectory) pairs to polish: the PINN's answer first, then (``polish_from=checkpoints``) its
+        other checkpoints made after the PMP loss trained the net (not ``UNTRAINED``), latest first."""
+        out = [(info.get("pinn_kept", "answer"), guess)]
+        if self.cfg.polish_from == "checkpoints":
+            out += [(c.label, c.trajectory) for c in reversed(checkpoints)
+                    if c.label not in UNTRAINED and c.label != out[0][0] and c.trajectory.p is not None]
+        return out
+
+    def _polish_one(self, problem: Problem, guess: Trajectory):
+        """One guess polished, kept in the box where the box constrains, replayed by the evaluator:
+        (the extremal or None, why not, iterations, its credited cost, its record)."""
+        o = self.cfg
+        rec: dict = {}
+        traj, why, iters = self._polish(problem, guess, rec)
+        if traj is not None:
+            clearance = wall_clearance(problem.workspace, traj.x)
+            rec["wall_clearance"] = clearance
+            # In the box, up to 1e-6 m (as shooting-scipy), where the box constrains the problem.
+            if o.stay_in_workspace and problem.box_constraint and not clearance >= -1e-6:
+                traj, why = None, f"the extremal leaves the workspace by {-clearance:.3g} m"
+        cost = float("nan")
+        if traj is not None:
+            ev = replay_check(problem, traj)
+            cost = rec["polished_cost"] = ev.credited_cost
+            if not ev.feasible:
+                traj, why = None, f"the extremal's replay is infeasible (miss {ev.terminal_miss:.3g} m)"
+        return traj, why, iters, cost, rec
+
     def solve(self, problem: Problem) -> SolverOutput:
         o = self.cfg
         if math.dist(problem.x0, problem.xf) < 1e-9:
@@ -185,31 +220,37 @@ class PinnShooting(Solver):
             guess, checkpoints = self._pinn(problem, info)
             if guess is None:
                 return SolverOutput("failed", checkpoints, None, 0, info)
+            guesses = self._guesses(guess, checkpoints, info)
         else:
             guess = self._line(problem)
-        traj, why, iters = self._polish(problem, guess, info)
-        if traj is not None:
-            clearance = wall_clearance(problem.workspace, traj.x)
-            info["wall_clearance"] = clearance
-            # In the box, up to 1e-6 m (as shooting-scipy), where the box constrains the problem.
-            if o.stay_in_workspace and problem.box_constraint and not clearance >= -1e-6:
-                traj, why = None, f"the extremal leaves the workspace by {-clearance:.3g} m"
-        ev = replay_check(problem, traj)
-        if traj is not None:
-            info["polished_cost"] = ev.credited_cost
-            if not ev.feasible:
-                traj, why = None, f"the extremal's replay is infeasible (miss {ev.terminal_miss:.3g} m)"
+            guesses = [("line", guess)]
+        best, first, iters, tried = None, None, 0, []
+        for label, g in guesses:  # the cheapest feasible extremal; on a tie the earlier guess (the answer first)
+            traj, why, n, cost, rec = self._polish_one(problem, g)
+            iters += n
+            tried.append([label, why or "converged", cost if traj is not None else None])
+            first = first or (why, rec)
+            if traj is not None and (best is None or cost < best[0]):
+                best = (cost, label, traj, rec)
+        info["polishes"] = tried  # [label, outcome, credited cost of a feasible extremal] per guess
+        info.update(best[3] if best else first[1])
         what = f"{o.polish} from the {o.guess} guess"
+        traj, why = (best[2], "") if best else (None, first[0])
+        if best is None and len(guesses) > 1:
+            why += f"; nor from its {len(guesses) - 1} other checkpoints"
         if o.guess == "pinn" and o.fallback:
             own = replay_check(problem, guess)
             info["pinn_cost"], info["pinn_feasible"] = own.credited_cost, own.feasible
-            if traj is not None and own.feasible and not ev.credited_cost <= own.credited_cost:
-                traj, why = None, f"the extremal costs more (J = {ev.credited_cost:.6g}) than the PINN's answer"
+            if traj is not None and own.feasible and not best[0] <= own.credited_cost:
+                traj, why = None, f"the extremal costs more (J = {best[0]:.6g}) than the PINN's answer"
             if traj is None:
                 info["answer"] = "pinn"
                 return SolverOutput("ok", f"the PINN's answer ({what}: {why})", guess, iters, info, checkpoints)
         if traj is None:
             return SolverOutput("failed", f"{what}: {why}", None, iters, info, checkpoints)
-        info["answer"] = "polished"
-        return SolverOutput("ok", f"{what} converged ({iters} iterations): J = {ev.credited_cost:.6g}", traj,
+        info["answer"], info["polished_from"] = "polished", best[1]
+        src = "" if best[1] == guesses[0][0] else f", from the PINN's checkpoint '{best[1]}'"
+        feasible = sum(t[2] is not None for t in tried)
+        of = f"; {feasible} of {len(tried)} polishes feasible" if len(tried) > 1 else ""
+        return SolverOutput("ok", f"{what} converged ({iters} iterations{src}): J = {best[0]:.6g}{of}", traj,
                             iters, info, checkpoints)

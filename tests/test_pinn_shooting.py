@@ -105,6 +105,35 @@ def test_a_failed_polish_returns_the_pinns_own_answer_and_says_so(polish, option
     assert off.status == "failed" and off.trajectory is None and "did not converge" in off.message
 
 
+def test_a_checkpoint_polishes_when_the_answers_polish_fails(monkeypatch):
+    """The polish of the PINN's answer is made to fail: with polish_from=checkpoints (default) one of its
+    PMP-trained checkpoints is polished into the detour instead, and the row says which; with
+    polish_from=answer the PINN's own answer comes back."""
+    cls = solvers.get("pinn-shooting")
+    real, calls = cls._polish, []
+
+    def first_fails(self, problem, guess, info):
+        calls.append(guess)
+        if len(calls) == 1:
+            return None, "solve_bvp did not converge: forced", 0
+        return real(self, problem, guess, info)
+
+    monkeypatch.setattr(cls, "_polish", first_fails)
+    out = solver("pinn-shooting", STATIC, "smoke").run(STATIC)
+    assert out.status == "ok" and out.info["answer"] == "polished", out.message
+    tried = out.info["polishes"]
+    assert len(tried) == len(calls) >= 2 and tried[0][1] == "solve_bvp did not converge: forced"
+    assert tried[0][0] == out.info["pinn_kept"] and out.info["polished_from"] != tried[0][0]
+    assert out.info["polished_from"] in {c.label for c in out.checkpoints} - {"fit"}
+    assert f"from the PINN's checkpoint '{out.info['polished_from']}'" in out.message
+    shooting = score(STATIC, solver("shooting-scipy", STATIC).run(STATIC))
+    assert abs(score(STATIC, out).cost - shooting.cost) <= 1e-6 * shooting.cost
+    calls.clear()
+    alone = solver("pinn-shooting", STATIC, "smoke", polish_from="answer").run(STATIC)
+    assert len(calls) == 1 and alone.info["answer"] == "pinn" and len(alone.info["polishes"]) == 1
+    assert alone.message == "the PINN's answer (bvp from the pinn guess: solve_bvp did not converge: forced)"
+
+
 def test_the_hybrid_is_never_worse_than_its_pinn_on_the_same_seed(results):
     for kind, prob in (("static", STATIC), ("time_varying", TIME_VARYING)):
         alone = score(prob, solver("pinn", prob, "smoke").run(prob))
@@ -119,6 +148,7 @@ def test_the_hybrid_is_never_worse_than_its_pinn_on_the_same_seed(results):
     ({"no_such_option": 1}, "unknown"),
     ({"guess": "eikonal"}, "guess"),
     ({"polish": "newton"}, "polish"),
+    ({"polish_from": "final"}, "polish_from"),
     ({"bvp_tol": 0.0}, "bvp_tol"),
     ({"bvp_nodes": 2}, "bvp_nodes"),
     ({"max_nfev": 0}, "max_nfev"),

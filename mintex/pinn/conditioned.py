@@ -261,7 +261,8 @@ class PinnX0(_PhysicsInformed):
     order, plot_rank = 7, 1  # ranks: see mintex.solvers.Solver
     kind = "x0"
     description = ("PINN conditioned on the start (one field and goal): fast-marching warm start (preset fast; "
-                   "none in line), then every parameter trained on the PMP losses L1, L3-L7 + cost")
+                   "none in line), then every parameter trained on the PMP losses L1, L3-L7 and the path cost J "
+                   "(the role of the paper's L10)")
 
 
 @register
@@ -270,7 +271,8 @@ class PinnPair(_PhysicsInformed):
     order, plot_rank = 8, 0  # ranks: see mintex.solvers.Solver
     kind = "pair"
     description = ("PINN conditioned on start and goal (one field): fast-marching warm start (preset fast; "
-                   "none in line), then every parameter trained on the PMP losses L1, L3-L7 + cost")
+                   "none in line), then every parameter trained on the PMP losses L1, L3-L7 and the path cost J "
+                   "(the role of the paper's L10)")
 
 
 SOLVERS = {cls.name: cls for cls in (NnX0, NnPair, PinnX0, PinnPair)}
