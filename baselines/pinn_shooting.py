@@ -43,6 +43,8 @@ from mintex.solvers import Solver, register
 from mintex.trajectory import SolverOutput, Trajectory
 
 PREFIX = "pinn_"
+TIE = 1e-7  # relative: a later guess's extremal replaces an earlier one only when cheaper by more (polishes of
+#   one extremal from different guesses agree to about 1e-9 in cost: paper-static pair 10, 2026-12-24)
 
 
 @dataclass
@@ -225,12 +227,12 @@ class PinnShooting(Solver):
             guess = self._line(problem)
             guesses = [("line", guess)]
         best, first, iters, tried = None, None, 0, []
-        for label, g in guesses:  # the cheapest feasible extremal; on a tie the earlier guess (the answer first)
+        for label, g in guesses:  # the cheapest feasible extremal; within TIE the earlier guess (the answer first)
             traj, why, n, cost, rec = self._polish_one(problem, g)
             iters += n
             tried.append([label, why or "converged", cost if traj is not None else None])
             first = first or (why, rec)
-            if traj is not None and (best is None or cost < best[0]):
+            if traj is not None and (best is None or cost < best[0] * (1.0 - TIE)):
                 best = (cost, label, traj, rec)
         info["polishes"] = tried  # [label, outcome, credited cost of a feasible extremal] per guess
         info.update(best[3] if best else first[1])
