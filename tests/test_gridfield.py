@@ -287,7 +287,10 @@ def test_the_example_map_solves_from_a_fresh_clone(tmp_path):
     assert row["status"] == "ok" and row["feasible"] and out.stat().st_size > 1000
     from mintex.gridmaps import radar_map
 
-    assert np.array_equal(load_problem(f"{ROOT}/examples/radar.json").field.grid.values, radar_map().grid.values)
+    # The stored map is radar_map()'s, to an ulp: numpy's vectorized exp rounds differently on some CPUs
+    # (1 ulp on 169 of 32,761 values on an AMD EPYC, 2026-12-24).
+    stored = load_problem(f"{ROOT}/examples/radar.json").field.grid.values
+    np.testing.assert_allclose(stored, radar_map().grid.values, rtol=1e-14, atol=0)
 
 
 @pytest.mark.parametrize("kind", ["static", "time_varying"])
