@@ -36,7 +36,7 @@ from mintex.baselines._shooting.newton import polish
 from mintex import threat
 from mintex.evaluate import replay_check, wall_clearance
 from mintex.options import OptionError, build_config, check_choice
-from mintex.pinn.keep import UNTRAINED
+from mintex.pinn.keep import trained
 from mintex.pmp import analytic_costate
 from mintex.problem import Problem
 from mintex.solvers import Solver, register
@@ -185,11 +185,11 @@ class PinnShooting(Solver):
 
     def _guesses(self, guess: Trajectory, checkpoints, info: dict) -> list:
         """(label, trajectory) pairs to polish: the PINN's answer first, then (``polish_from=checkpoints``) its
-        other checkpoints made after the PMP loss trained the net (not ``UNTRAINED``), latest first."""
+        other checkpoints trained by the PMP loss (:func:`mintex.pinn.keep.trained`), latest first."""
         out = [(info.get("pinn_kept", "answer"), guess)]
         if self.cfg.polish_from == "checkpoints":
-            out += [(c.label, c.trajectory) for c in reversed(checkpoints)
-                    if c.label not in UNTRAINED and c.label != out[0][0] and c.trajectory.p is not None]
+            out += [(c.label, c.trajectory) for c in reversed(trained(checkpoints))
+                    if c.label != out[0][0] and c.trajectory.p is not None]
         return out
 
     def _polish_one(self, problem: Problem, guess: Trajectory):

@@ -20,6 +20,12 @@ TIE = 1e-6  # relative: within it of a later answer's cost an earlier one is no 
 #   trained longer, so its PMP residuals are smaller; the evaluator's cost is accurate to about this)
 
 
+def trained(checkpoints) -> list:
+    """The checkpoints made after the PMP loss trained the net (``UNTRAINED`` left out), in their order:
+    the network's own answers, the ones :func:`keep_best` and ``pinn-shooting`` choose among."""
+    return [c for c in checkpoints if c.label not in UNTRAINED]
+
+
 def keep_best(problem: Problem, final: Trajectory, checkpoints, known: dict | None = None
               ) -> tuple[Trajectory, dict]:
     """The cheapest answer among the checkpoints and the final one whose replay is feasible (its
@@ -31,7 +37,7 @@ def keep_best(problem: Problem, final: Trajectory, checkpoints, known: dict | No
     Returns (trajectory, info): ``kept`` (the checkpoint's label or "final"), ``feasible`` (whether
     the kept answer is) and ``replays`` ([label, feasible, credited cost] per answer tried)."""
     known = {} if known is None else known
-    tried = [(c.label, c.trajectory) for c in checkpoints if c.label not in UNTRAINED] + [("final", final)]
+    tried = [(c.label, c.trajectory) for c in trained(checkpoints)] + [("final", final)]
     replays, best = [], ("final", final, float("inf"))
     for label, traj in reversed(tried):  # latest first: an earlier answer must be cheaper by more than TIE
         if label not in known:
