@@ -10,14 +10,17 @@ training are polished on the PMP system, and the cheapest feasible extremal is k
 - ``polish=lm``: its p(0) and tf seed a Levenberg-Marquardt polish of the co-state single-shooting
   residual (:mod:`mintex.baselines._shooting.costate`), the authors' follow-up.
 
-When every polish fails, is infeasible (the evaluator's replay) or leaves the box where the box
-constrains, or the best costs more, the PINN's own answer is returned and the message and ``info["answer"]``
-say so (``fallback=false``: a failure row instead, to measure the polish alone).  ``guess=line``
-starts from the flat-field straight line instead (no PINN, no fallback); options ``pinn_<name>`` go to
-the PINN's config.
+Where the box constrains a static field, ``wall_arcs=true`` (default) also turns the guesses' stretches
+along a wall into wall-riding extremals (:mod:`mintex.baselines._shooting.wall_seeded`: tangential
+junctions, exact wall costs); an interior polish cannot ride a wall.  When every polish fails, is
+infeasible (the evaluator's replay) or leaves the box where the box constrains, or the best costs more,
+the PINN's own answer is returned and the message and ``info["answer"]`` say so (``fallback=false``: a
+failure row instead, to measure the polish alone).  ``guess=line`` starts from the flat-field straight
+line instead (no PINN, no fallback); options ``pinn_<name>`` go to the PINN's config.
 
     python -m mintex.solve problem.json --solver pinn-shooting [--preset fast|smoke]
-        [--option polish=lm] [--option polish_from=answer] [--option guess=line] [--option pinn_width=32]
+        [--option polish=lm] [--option polish_from=answer] [--option wall_arcs=false] [--option guess=line]
+        [--option pinn_width=32]
 
 See docs/shooting.md (``pinn-shooting``).
 """
@@ -32,6 +35,8 @@ import numpy as np
 from mintex.baselines._shooting.bvp import polish_bvp
 from mintex.baselines._shooting.costate import CostateSystem
 from mintex.baselines._shooting.newton import polish
+from mintex.baselines._shooting.ode import HeadingODE
+from mintex.baselines._shooting.wall_seeded import WallOptions, wall_polish
 
 from mintex import threat
 from mintex.evaluate import replay_check, wall_clearance
@@ -63,6 +68,8 @@ class PinnShootingOptions:
     rtol: float = 1e-10  # integration tolerance of the shooting and of the returned trajectory
     n_out: int = 501  # samples of the returned trajectory
     stay_in_workspace: bool = True  # fail an extremal that leaves the workspace box (where the box constrains)
+    wall_arcs: bool = True  # static fields, box-constrained: also solve the wall-riding extremals that the
+    #   guesses' wall stretches seed (mintex.baselines._shooting.wall_seeded); the cheapest extremal wins
 
 
 def _prefixed(exc: OptionError) -> OptionError:
@@ -87,7 +94,8 @@ class PinnShooting(Solver):
     seed_option = "pinn_seed"  # the PINN guess's torch seed (mintex.solvers.Solver)
     seed_at_solve = True  # each solve trains its PINN from scratch
     description = ("per-pair PINN's answer and checkpoints polished on the PMP system (solve_bvp from each whole "
-                   "trajectory, or LM shooting from its p(0)); the PINN's answer when no polish is cheaper")
+                   "trajectory, or LM shooting from its p(0); in a constraining box on static fields also "
+                   "wall-riding arcs seeded by them); the PINN's answer when no polish is cheaper")
 
     @classmethod
     def seed_key(cls, options):
@@ -126,6 +134,9 @@ class PinnShooting(Solver):
         super().__init__(problem, preset, options)
         self.pinn_cfg = self.pinn_config(self.preset, self.options)
         self.system = CostateSystem(problem)  # compiles the field's right-hand side once
+        self._heading = None  # the static heading ODE of the wall arcs, compiled on first need
+        if self._walls(problem):
+            self._heading = HeadingODE(problem)
 
     def config(self) -> dict:
         return {**super().config(), **{PREFIX + k: v for k, v in asdict(self.pinn_cfg).items()}}
@@ -133,6 +144,27 @@ class PinnShooting(Solver):
     def reseed(self, seed: int) -> None:
         super().reseed(seed)
         self.pinn_cfg = self.pinn_config(self.preset, self.options)
+
+    def _walls(self, problem: Problem) -> bool:
+        """Are wall-riding extremals sought on this pair (``wall_arcs``, the box constrains, a static field)?"""
+        return self.cfg.wall_arcs and self.cfg.stay_in_workspace and problem.box_constraint and \
+            not problem.field.time_varying
+
+    def _wall_extremals(self, problem: Problem, guesses, info: dict):
+        """[(label, trajectory, credited cost)] of the feasible wall-riding extremals the guesses seed, and the
+        Newton steps taken; the search's counts go into ``info``."""
+        if self._heading is None:
+            self._heading = HeadingODE(problem)
+        o = self.cfg
+        found, steps, n_seeds = wall_polish(self._heading.at(problem), [g for _, g in guesses],
+                                            WallOptions(rtol=o.rtol, n_out=o.n_out))
+        info.update(wall_seeds=n_seeds, wall_chains=len(found), wall_newton_steps=steps)
+        out = []
+        for k, (_, traj) in enumerate(found):
+            ev = replay_check(problem, traj)
+            if ev.feasible:
+                out.append((f"wall arcs {k + 1}", traj, ev.credited_cost))
+        return out, steps
 
     def _line(self, problem: Problem) -> Trajectory:
         """The straight line at speed v with its flat-field co-states p = -(lam + c)/v u (H = 0 along it)."""
@@ -234,12 +266,21 @@ class PinnShooting(Solver):
             first = first or (why, rec)
             if traj is not None and (best is None or cost < best[0] * (1.0 - TIE)):
                 best = (cost, label, traj, rec)
+        if self._walls(problem):  # after the interior polishes: a wall-riding extremal must be cheaper
+            walls, n = self._wall_extremals(problem, guesses, info)
+            iters += n
+            for label, traj, cost in walls:
+                tried.append([label, "converged", cost])
+                if best is None or cost < best[0] * (1.0 - TIE):
+                    best = (cost, label, traj, {"wall_clearance": wall_clearance(problem.workspace, traj.x)})
         info["polishes"] = tried  # [label, outcome, credited cost of a feasible extremal] per guess
         info.update(best[3] if best else first[1])
         what = f"{o.polish} from the {o.guess} guess"
         traj, why = (best[2], "") if best else (None, first[0])
         if best is None and len(guesses) > 1:
             why += f"; nor from its {len(guesses) - 1} other checkpoints"
+        if best is None and info.get("wall_seeds"):
+            why += f"; nor a wall-riding extremal from {info['wall_seeds']} wall seeds"
         if o.guess == "pinn" and o.fallback:
             own = replay_check(problem, guess)
             info["pinn_cost"], info["pinn_feasible"] = own.credited_cost, own.feasible
@@ -251,7 +292,10 @@ class PinnShooting(Solver):
         if traj is None:
             return SolverOutput("failed", f"{what}: {why}", None, iters, info, checkpoints)
         info["answer"], info["polished_from"] = "polished", best[1]
-        src = "" if best[1] == guesses[0][0] else f", from the PINN's checkpoint '{best[1]}'"
+        info["boundary_arc"] = best[1].startswith("wall arcs")
+        src = "" if best[1] == guesses[0][0] else (
+            ", rides the wall: seeded by the guesses' wall stretches" if info["boundary_arc"] else
+            f", from the PINN's checkpoint '{best[1]}'")
         feasible = sum(t[2] is not None for t in tried)
         of = f"; {feasible} of {len(tried)} polishes feasible" if len(tried) > 1 else ""
         return SolverOutput("ok", f"{what} converged ({iters} iterations{src}): J = {best[0]:.6g}{of}", traj,
