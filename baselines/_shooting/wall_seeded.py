@@ -1,8 +1,8 @@
-"""Wall-riding extremals seeded by one guessed path (static fields, box-constrained): ``pinn-shooting``'s
+"""Wall-riding extremals seeded by guessed paths (static fields, box-constrained): ``pinn-shooting``'s
 polish where the best path rides a wall.
 
-A guess (the PINN's path, or an interior extremal that leaves the box) that comes within a margin of a
-wall, or crosses it, marks a stretch of that wall.  Each stretch gives the 2 x 2 shooting problems of the
+A guess (the PINN's answer or one of its checkpoints) that comes within a margin of a wall, or crosses
+it, marks a stretch of that wall.  Each stretch gives the 2 x 2 shooting problems of the
 wall arcs around it (:mod:`mintex.baselines._shooting.wall_arcs`): the entry arc from the start to a
 tangential arrival at the stretch, the exit arc from its end to the goal, and the wall-to-wall arc to the
 next stretch, each in its wall form (from the wall point, in (s, t)) and its fan form (from the start or
@@ -64,9 +64,8 @@ def seeds(problem, guess: Trajectory, margins=MARGINS) -> list[Seed]:
     t, x, psi = np.asarray(guess.t, float), np.asarray(guess.x, float), np.asarray(guess.psi, float)
     tf = float(t[-1])
     out: list[Seed] = []
-    size = float(np.max(np.diff(np.asarray(problem.workspace, float), axis=1)))
     for frac in margins:
-        runs = stretches(problem, x, frac * size)
+        runs = stretches(problem, x, frac * box.size)
         for k, (w, i, j) in enumerate(runs):
             e = box.e[w]
             along = float(e @ (x[j] - x[i]))
