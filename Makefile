@@ -4,7 +4,7 @@ STAMP   := .venv/.installed
 TRIALS  ?= 50
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test lint benchmark benchmark-static benchmark-tv benchmark-box benchmark-box-static benchmark-box-tv benchmark-x0 benchmark-paper benchmark-paper-readings benchmark-repeats \
+.PHONY: install test lint benchmark benchmark-static benchmark-tv benchmark-box benchmark-box-static benchmark-box-tv benchmark-x0 benchmark-paper benchmark-paper-readings benchmark-published benchmark-published-screen benchmark-repeats \
         smoke bench-classical bench-conditioned bench-invariance bench-grid-cost benchmark-pinn benchmark-pinn-static benchmark-pinn-tv \
         benchmark-pinn-nobox benchmark-pinn-nobox-static benchmark-pinn-nobox-tv clean
 
@@ -89,6 +89,17 @@ benchmark-paper-readings: $(STAMP)
 	$(PY) benchmarks/paper_readings.py run --trials $(READINGS_TRIALS) --workers $(WORKERS) \
 		--timeout $(PAPER_TIMEOUT) --out runs/readings
 	$(PY) benchmarks/paper_readings.py summary --out runs/readings
+
+# The authors' published pair (their PINN's CSV, tests/data/published): pinn --preset paper, or READING=<name>
+# of benchmarks/published.py, beside the CSV's J, tf, L1-L9 and the best known cost (~5 CPU min).
+READING ?=
+benchmark-published: $(STAMP)
+	$(PY) benchmarks/published.py solve $(if $(READING),--reading $(READING)) --out runs/published
+
+# The second readings screen on that pair (23 readings at 10,000 epochs, ~2 CPU hours; resumable), then
+# its table (runs/published/summary.md).
+benchmark-published-screen: $(STAMP)
+	$(PY) benchmarks/published.py screen --workers $(WORKERS) --out runs/published
 
 # 3 trials, smoke preset, all solvers, then the report (replaced on every run). The goal is
 # fixed so that pinn-x0 and nn-x0 train once instead of once per trial; Gekko (no smoke preset) gets one guess.

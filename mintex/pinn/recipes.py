@@ -46,7 +46,7 @@ _AT_LEAST = {"n_points": 2, "n_out": 2, "width": 1, "depth": 1, "state_width": 1
              "costate_width": 1, "costate_depth": 1, "epochs": 0, "decay_epoch": 0, "path_iters": 0,
              "path_points": 0, "refine_iters": 0, "fit_iters": 0, "adam_epochs": 0, "head_iters": 0,
              "pmp_iters": 0, "threads": 0, "candidate_points": 2, "candidate_iters": 0, "init_iters": 0,
-             "anneal_every": 1, "checkpoint_every": 0, "refine_fallbacks": 0}
+             "anneal_every": 1, "checkpoint_every": 0, "refine_fallbacks": 0, "tf_delay": 0}
 
 
 def make_config(preset: str, options: dict | None = None, method: str = "pinn"):
@@ -85,9 +85,18 @@ def make_config(preset: str, options: dict | None = None, method: str = "pinn"):
             raise OptionError(f"option anneal_alpha = {cfg.anneal_alpha!r}: must be in [0, 1]")
         check_choice("anneal_mode", cfg.anneal_mode, ("replace", "multiply"))
         check_choice("tf", cfg.tf, ("head", "scalar", "output"))
-        for key in ("anneal_cap", "tol"):
+        for key in ("anneal_cap", "tol", "tf_start", "tf_lr"):
             if not getattr(cfg, key) >= 0.0:
                 raise OptionError(f"option {key} = {getattr(cfg, key)!r}: must be >= 0")
+        for key in ("p_scale", "huber_delta", "lr_gamma"):
+            if not getattr(cfg, key) > 0.0:
+                raise OptionError(f"option {key} = {getattr(cfg, key)!r}: must be > 0")
+        check_choice("out_scale", cfg.out_scale, ("workspace", "metres"))
+        check_choice("in_scale", cfg.in_scale, ("workspace", "metres"))
+        check_choice("residual", cfg.residual, ("time", "tau"))
+        check_choice("loss", cfg.loss, ("mse", "huber"))
+        if not all(e.strip().isdigit() for e in cfg.lr_steps.split(",")) and cfg.lr_steps.strip():
+            raise OptionError(f"option lr_steps = {cfg.lr_steps!r}: a comma list of epochs, e.g. 5000,10000")
     return cfg
 
 
