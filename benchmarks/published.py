@@ -52,7 +52,8 @@ FACTORS = {
           {"tf_delay": 0, "tf_lr": 0.0}, {"tf_delay": 500, "tf_lr": 1e-3}),
     "C": ("output scaling", "follow-up: raw outputs (positions in metres)",
           {"out_scale": "workspace"}, {"out_scale": "metres"}),
-    "D": ("co-states' starting size", "the CSV: |p| 0.4-0.7 (ours about 0.04)", {"p_scale": 1.0}, {"p_scale": 10.0}),
+    "D": ("co-states' starting size", "the CSV: |p| 0.4-0.7 (ours about 0.04)",
+          {"p_scale": 1.0}, {"p_scale": 10.0}),
     "E": ("weighting", "follow-up: by value, r = exp(L) + 0.5 exp(L/1e-4); paper: gradient annealing",
           {"value_weights": False}, {"value_weights": True}),
     "F": ("residual form and loss", "follow-up: tau-residuals (x tf) under Huber 0.1; paper: t-residuals, MSE",
@@ -257,7 +258,8 @@ def cmd_summary(args) -> int:
     lines = ["# The published pair: readings of `pinn --preset paper`", "",
              "Paper-time-varying, start (-4.2610054, 11.437855), goal (8.628517, -1.378726), the paper's "
              "formulation; 10,000 epochs, seed 0. A reading reproduces the pair when it is feasible, "
-             f"δ ≤ {DELTA_MAX:g}, tf within {TF_TOL:.0%} of the CSV's and L3, L4, L7 ≤ {TERM_FACTOR:g} × the CSV's.",
+             f"δ ≤ {DELTA_MAX:g}, tf within {TF_TOL:.0%} of the CSV's and L3, L4, L7 ≤ {TERM_FACTOR:g} × "
+             "the CSV's.",
              "", "| factor | choice | source | level + |", "|---|---|---|---|"]
     for f, (what, src, _, plus) in FACTORS.items():
         lines.append(f"| {f} | {what} | {src} | {', '.join(f'{k}={option_text(v)}' for k, v in plus.items())} |")
