@@ -5,7 +5,7 @@ TRIALS  ?= 50
 export PYTHONUNBUFFERED := 1
 
 .PHONY: install test lint benchmark benchmark-static benchmark-tv benchmark-box benchmark-box-static benchmark-box-tv benchmark-x0 benchmark-paper benchmark-paper-readings benchmark-published benchmark-published-screen benchmark-repeats \
-        smoke bench-classical bench-conditioned bench-invariance bench-grid-cost benchmark-pinn benchmark-pinn-static benchmark-pinn-tv \
+        reports smoke bench-classical bench-conditioned bench-invariance bench-grid-cost benchmark-pinn benchmark-pinn-static benchmark-pinn-tv \
         benchmark-pinn-nobox benchmark-pinn-nobox-static benchmark-pinn-nobox-tv clean
 
 install: $(STAMP)
@@ -191,6 +191,11 @@ bench-invariance: $(STAMP)
 # The cost of a gridded field against the peak sum it samples (numpy, torch, CasADi, a PINN step): seconds.
 bench-grid-cost: $(STAMP)
 	$(PY) benchmarks/grid_cost.py
+
+# Every report, figures included, re-made from the run folders under runs/ (rows and stored trajectories). The
+# docs keep a report's tables and rows only (docs/results/<date>/); their figures come back this way.
+reports: $(STAMP)
+	@for d in runs/*/; do test -f $$d/results.jsonl && $(PY) -m mintex.report $$d || true; done
 
 clean:
 	rm -rf .pytest_cache .ruff_cache reports/smoke runs/smoke

@@ -1,1 +1,2 @@
-"""The classical solvers and pinn-shooting, installed as mintex.baselines (modules starting with _ are helpers)."""
+"""The classical solvers, one module each (discovered by :mod:`mintex.run.solvers`): ``collocation``,
+``reference``, ``shooting-scipy``, ``shooting-gekko``.  Installed as the top-level package ``baselines``."""

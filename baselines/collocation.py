@@ -1,6 +1,6 @@
 """`collocation`: direct Hermite-Simpson collocation with CasADi Opti + Ipopt, multi-start.
 
-The NLP (:mod:`mintex.baselines._nlp`) is built once per field; each endpoint pair is solved from
+The NLP (:mod:`mintex.methods.transcription`) is built once per field; each endpoint pair is solved from
 labelled guesses (``fmm``, ``straight``, ``bend+b`` / ``bend-b``) and the cheapest converged solution
 is returned, with co-states from the defect multipliers.  Presets: ``default`` solves every start,
 ``fast`` stops at the first that converges.
@@ -16,10 +16,10 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from mintex.options import OptionError
-from mintex.problem import Problem
-from mintex.solvers import Solver, register
-from mintex.trajectory import CheckpointRecorder, SolverOutput
+from mintex.problem.spec import Problem
+from mintex.problem.trajectory import CheckpointRecorder, SolverOutput
+from mintex.run.options import OptionError
+from mintex.run.solvers import Solver, register
 
 
 @dataclass
@@ -40,7 +40,7 @@ class CollocationConfig:
 @register
 class Collocation(Solver):
     name = "collocation"
-    order, paper_baseline_rank, plot_rank = 0, 3, 6  # ranks: see mintex.solvers.Solver
+    order, paper_baseline_rank, plot_rank = 0, 3, 6  # ranks: see mintex.run.solvers.Solver
     handles = ("static", "time_varying")
     requires = ("casadi", "skfmm")
     description = "CasADi/Ipopt Hermite-Simpson collocation, free tf, multi-start (fmm, straight, bends)"
@@ -57,7 +57,7 @@ class Collocation(Solver):
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
-        from mintex.baselines._nlp import Transcription
+        from mintex.methods.transcription import Transcription
 
         ipopt = {"max_iter": self.cfg.max_iter, "tol": self.cfg.tol}
         self.nlp = Transcription(problem, self.cfg.N, ipopt)
@@ -72,7 +72,7 @@ class Collocation(Solver):
             self.nlp2.warm_up()
 
     def solve(self, problem: Problem) -> SolverOutput:
-        from mintex.baselines import _nlp
+        from mintex.methods import transcription as _nlp
 
         cfg = self.cfg
         tv = problem.field.time_varying

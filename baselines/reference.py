@@ -1,8 +1,8 @@
 """`reference`: the best-known path, with a certified lower bound of the optimum on static fields.
 
-Static fields: the fast-marching path of a fine grid (:mod:`mintex.eikonal`) and generic guesses are
+Static fields: the fast-marching path of a fine grid (:mod:`mintex.physics.eikonal`) and generic guesses are
 solved with the Hermite-Simpson NLP on N = 100, the ``polish`` cheapest distinct results re-solved on
-``N_fine``, and :mod:`mintex.lower_bound` gives ``info["lower_bound"]`` and ``info["certified_gap"]``.
+``N_fine``, and :mod:`mintex.physics.lower_bound` gives ``info["lower_bound"]`` and ``info["certified_gap"]``.
 Time-varying fields: the best of a wide multi-start polished on the fine mesh; best-known, no bound.
 Without the box constraint the path is bounded to a larger domain that grows while the answer
 touches its edge, and the bound covers the paths that leave it.
@@ -16,9 +16,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mintex.problem import Problem
-from mintex.solvers import Solver, register
-from mintex.trajectory import CheckpointRecorder, SolverOutput
+from mintex.problem.spec import Problem
+from mintex.problem.trajectory import CheckpointRecorder, SolverOutput
+from mintex.run.solvers import Solver, register
 
 STATIC_BENDS = (0.3, -0.3, 0.6, -0.6)  # detours on top of the Eikonal seed (insurance only)
 TV_BENDS = (0.15, -0.15, 0.3, -0.3, 0.5, -0.5, 0.8, -0.8)  # no global seed exists: go wide
@@ -33,7 +33,7 @@ class ReferenceConfig:
     bends: tuple = ()  # lateral detour guesses; empty = STATIC_BENDS / TV_BENDS by field kind
     max_iter: int = 500  # Ipopt iteration limit per start
     tol: float = 1e-9  # Ipopt tolerance (tighter than `collocation`)
-    bound: bool = True  # static fields: compute the certified lower bound (mintex.lower_bound)
+    bound: bool = True  # static fields: compute the certified lower bound (mintex.physics.lower_bound)
     bound_iterations: int = 1  # slowness corrections of the bound (each one more fast marching)
     checkpoints: bool = True  # record the cheapest coarse solution after each start (SolverOutput.checkpoints)
     # Without the box constraint (Problem.box_constraint false):
@@ -45,7 +45,7 @@ class ReferenceConfig:
 @register
 class Reference(Solver):
     name = "reference"
-    order, paper_baseline_rank, plot_rank = 3, 0, 5  # ranks: see mintex.solvers.Solver
+    order, paper_baseline_rank, plot_rank = 3, 0, 5  # ranks: see mintex.run.solvers.Solver
     handles = ("static", "time_varying")
     requires = ("casadi", "skfmm")
     description = ("fine-grid fast marching seed + collocation polish: best-known path; "
@@ -56,7 +56,7 @@ class Reference(Solver):
 
     def __init__(self, problem: Problem, preset: str | None = None, options: dict | None = None):
         super().__init__(problem, preset, options)
-        from mintex.baselines._nlp import Transcription
+        from mintex.methods.transcription import Transcription
 
         ipopt = {"max_iter": self.cfg.max_iter, "tol": self.cfg.tol}
         self.coarse = Transcription(problem, self.cfg.N, ipopt)
@@ -69,8 +69,8 @@ class Reference(Solver):
         within one fast-marching spacing of that domain's edge doubles the margin and solves again."""
         import numpy as np
 
-        from mintex.evaluate import wall_clearance
-        from mintex.problem import solve_domain
+        from mintex.physics.evaluate import wall_clearance
+        from mintex.problem.spec import solve_domain
 
         cfg = self.cfg
         rec = CheckpointRecorder(cfg.checkpoints)  # the clock starts with the solve
@@ -110,10 +110,9 @@ class Reference(Solver):
     def _solve_in(self, problem: Problem, box, rec) -> tuple[SolverOutput, object, float]:
         """The multi-start and polish with the path bounded to ``box``: (the output, its message left to
         :meth:`solve`; the fast marching; its grid spacing)."""
-        from mintex.baselines import _nlp
-
-        from mintex import eikonal
-        from mintex.problem import grid_points
+        from mintex.methods import transcription as _nlp
+        from mintex.physics import eikonal
+        from mintex.problem.spec import grid_points
 
         cfg, tv = self.cfg, problem.field.time_varying
         self.coarse.set_box(box)
@@ -154,9 +153,9 @@ class Reference(Solver):
         return SolverOutput("ok", "", res.trajectory, iters, info), tt, tt.spacing
 
     def _certificate(self, problem: Problem, tt, cost: float) -> dict:
-        """The lower bound of the optimum (:mod:`mintex.lower_bound`): from the seed's fast marching in the
+        """The lower bound of the optimum (:mod:`mintex.physics.lower_bound`): from the seed's fast marching in the
         box; without the box constraint over every path (a grid on a box that leaving cannot pay for)."""
-        from mintex.lower_bound import free_lower_bound, lower_bound
+        from mintex.physics.lower_bound import free_lower_bound, lower_bound
 
         cfg = self.cfg
         if problem.box_constraint:

@@ -1,6 +1,6 @@
 """``shooting-gekko``: the paper's baseline, the reduced heading TPBVP solved with Gekko.
 
-Static fields only.  The heading ODE (:func:`mintex.pmp.heading_system`) on tau in [0, 1], with tf a
+Static fields only.  The heading ODE (:func:`mintex.physics.pmp.heading_system`) on tau in [0, 1], with tf a
 Gekko FV, is solved by Gekko's local IPOPT (``GEKKO(remote=False)``, IMODE 6) minimizing the terminal
 miss, from several initial guesses (``seeds``: ``sweep`` or ``uniform``; ``fallback`` guesses when
 none converges); the least-cost converged path wins, as in the paper.
@@ -18,16 +18,16 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from mintex.baselines._shooting.heading_sweep import heading_sweep
-from mintex.baselines._shooting.ode import HeadingODE, static_costates
 
-from mintex import threat
-from mintex.evaluate import wall_clearance
-from mintex.options import check_choice
-from mintex.pmp import heading_system
-from mintex.problem import Problem
-from mintex.solvers import Solver, register
-from mintex.trajectory import CheckpointRecorder, SolverOutput, Trajectory
+from mintex.methods.shooting.heading_sweep import heading_sweep
+from mintex.methods.shooting.ode import HeadingODE, static_costates
+from mintex.physics.evaluate import wall_clearance
+from mintex.physics.pmp import heading_system
+from mintex.problem import threat
+from mintex.problem.spec import Problem
+from mintex.problem.trajectory import CheckpointRecorder, SolverOutput, Trajectory
+from mintex.run.options import check_choice
+from mintex.run.solvers import Solver, register
 
 
 @dataclass
@@ -57,7 +57,7 @@ def _gekko_message(exc: Exception) -> str:
 @register
 class ShootingGekko(Solver):
     name = "shooting-gekko"
-    order, paper_baseline_rank, plot_rank = 2, 1, 8  # ranks: see mintex.solvers.Solver
+    order, paper_baseline_rank, plot_rank = 2, 1, 8  # ranks: see mintex.run.solvers.Solver
     # Works in the problem's own units, as the paper ran it: which extremal this local solver converges to
     # changes with the units either way (a 16 m symmetric-peak problem scaled by 0.5 ... 3 flips between the
     # detour and the straight line over the peak), so a copy in the paper's units would not make it invariant.
@@ -169,7 +169,7 @@ class ShootingGekko(Solver):
     def _model(self, m, problem: Problem, prof, tf0: float, trust: float, nodes: int | None) -> dict:
         """The paper's reduced heading TPBVP in the Gekko model ``m`` (its variables by name, started
         from ``prof``) and its options."""
-        from mintex.problem import solve_domain
+        from mintex.problem.spec import solve_domain
 
         o, v, lam, f = self.cfg, problem.speed, problem.lam, problem.field
         (a, b), (c, d) = solve_domain(problem)  # the box; a larger domain without the box constraint

@@ -3,8 +3,8 @@
 ``benchmarks/conditioned.py`` measures the conditioned networks against a
 per-pair solver (``reference`` when available, else ``collocation``) on the same endpoint
 pairs.  This module picks that solver (:func:`pick_reference`) and solves the pairs with it
-in a killable child process (:class:`mintex.isolation.SolverWorker`, built once on the first
-pair that needs solving), scoring each output with :func:`mintex.evaluate.score`
+in a killable child process (:class:`mintex.run.isolation.SolverWorker`, built once on the first
+pair that needs solving), scoring each output with :func:`mintex.physics.evaluate.score`
 (:func:`reference_results`).
 
 Results can be cached in a JSON file (``--reference-cache FILE``) so that a rerun solves only
@@ -12,7 +12,7 @@ new pairs.  The file maps ``"{solver}|{field id}|{x0},{y0}|{xf},{yf}"`` (field i
 10 hex digits of the SHA-1 of the field's sorted JSON; coordinates ``%.9g``) to
 ``{"cost", "flown_cost", "feasible", "wall_s", "status", "excursion", "clearance", "cpu_s"}``
 (clearance: the least distance of the solver's path from the box edges,
-:func:`mintex.evaluate.wall_clearance`).  That is the key
+:func:`mintex.physics.evaluate.wall_clearance`).  That is the key
 ``conditioned.py`` always wrote; the key the former per-pair PINN script wrote
 (``"{solver}|{12-digit field id}|{x0},{y0},{xf},{yf}"``) is still read, so old cache files keep
 working.  Entries from before the evaluator
@@ -29,9 +29,9 @@ import json
 import math
 from pathlib import Path
 
-from mintex import solvers
-from mintex.evaluate import credited_cost, score, wall_clearance
-from mintex.io import atomic_write_json
+from mintex.physics.evaluate import credited_cost, score, wall_clearance
+from mintex.run import solvers
+from mintex.run.io import atomic_write_json
 
 CANDIDATES = ("reference", "collocation")  # the default comparison solver: the first available
 MIN_BUILD_TIMEOUT = 300.0  # seconds allowed for the comparison solver's one-time build (at least)
@@ -99,7 +99,7 @@ def reference_results(name: str, base, starts, goals, timeout: float, cache_path
     fails exits (``exit_on_build_error``) or gives ``failed`` results for the uncached pairs.
     With ``cache_path`` the cache is read first and rewritten (atomically) after every new
     solve.  ``progress`` prints one line per new solve."""
-    from mintex.isolation import SolverWorker
+    from mintex.run.isolation import SolverWorker
 
     cache = load_cache(cache_path)
     fhash = field_hash(base.field)

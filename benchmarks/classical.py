@@ -4,12 +4,12 @@
         [--solvers collocation,collocation:fast,reference,...] [--seed 0] [--timeout 120]
         [--option SOLVER.KEY=VALUE ...] [--json OUT.json]
 
-Pairs come from :func:`mintex.pairs.sample_pairs`.  Each solver is built once per
-field in a killable child process (:class:`mintex.isolation.SolverWorker`; build
+Pairs come from :func:`mintex.problem.pairs.sample_pairs`.  Each solver is built once per
+field in a killable child process (:class:`mintex.run.isolation.SolverWorker`; build
 time printed separately), then solves every pair; a solve that outlives
 ``--timeout`` is killed and counted as a timeout.  Every output is scored by
-:func:`mintex.evaluate.score`; delta per pair is on the credited costs
-max(cost, flown_cost) (as in the runner; see :mod:`mintex.evaluate`), measured against
+:func:`mintex.physics.evaluate.score`; delta per pair is on the credited costs
+max(cost, flown_cost) (as in the runner; see :mod:`mintex.physics.evaluate`), measured against
 the least feasible one over all solvers run.  Printed per solver:
 
 - success: status ok and feasible (replayed terminal miss <= 0.05 m);
@@ -24,7 +24,7 @@ the least feasible one over all solvers run.  Printed per solver:
 - for solvers that report ``info["mesh_check"]`` (``collocation`` with
   ``--option collocation.mesh_check=true``): the relative cost change of the 2N re-solve.
 
-Default solvers: every available solver from the ``mintex.baselines`` package (the ``baselines/`` folder) that
+Default solvers: every available solver from the ``baselines`` package (the ``baselines/`` folder) that
 handles the field's kind.  Solvers run one after another (never concurrently),
 so their timings do not disturb each other.
 """
@@ -41,11 +41,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mintex import solvers  # noqa: E402
-from mintex.evaluate import score  # noqa: E402
-from mintex.isolation import SolverWorker  # noqa: E402
-from mintex.pairs import sample_pairs  # noqa: E402
-from mintex.presets import paper_problem  # noqa: E402
+from mintex.physics.evaluate import score  # noqa: E402
+from mintex.problem.pairs import sample_pairs  # noqa: E402
+from mintex.problem.presets import paper_problem  # noqa: E402
+from mintex.run import solvers  # noqa: E402
+from mintex.run.isolation import SolverWorker  # noqa: E402
 
 BEAT_TOL = 1e-5  # relative margin by which a cost must undercut the reference to count as beating it
 DELTA_OK = 1e-3  # delta counted as "reached the best cost"
@@ -54,7 +54,7 @@ DELTA_OK = 1e-3  # delta counted as "reached the best cost"
 def classical_solvers(kind: str) -> list[str]:
     """Available solvers from the baselines package that handle fields of ``kind``."""
     return [e.name for e in solvers.entries()
-            if e.available and e.module.startswith("mintex.baselines.") and kind in e.handles]
+            if e.available and e.module.startswith("baselines.") and kind in e.handles]
 
 
 def parse_args(argv=None):
@@ -217,7 +217,7 @@ def main(argv=None) -> int:
     print_table(names, summary, args.trials, results)
     print(f"total {time.perf_counter() - t0:.1f} s")
     if args.json:
-        from mintex.io import atomic_write_json, machine_info
+        from mintex.run.io import atomic_write_json, machine_info
 
         atomic_write_json(args.json, {
             "field": args.field, "trials": args.trials, "seed": args.seed, "solvers": names,

@@ -8,17 +8,17 @@
 ``nn-*`` are fitted to fast-marching paths (supervised), ``pinn-*`` are trained on the PMP
 conditions (after the same fit as a warm start in their ``fast`` preset); both kinds are
 measured by default.  For each solver: build it (= train; wall and CPU seconds), draw
-``--trials`` held-out queries with :func:`mintex.pairs.sample_pairs` (-x0: the starts of the
+``--trials`` held-out queries with :func:`mintex.problem.pairs.sample_pairs` (-x0: the starts of the
 drawn pairs that lie >= 10 m from the field's fixed goal, the paper's (10, 8);
 -pair: the pairs themselves), answer them all in ONE batched forward pass
 and also one at a time, and solve the same queries with the per-pair reference
 solver (``reference`` when available, else ``collocation``; run in a killable
 child process, ``--timeout`` per solve).  Every trajectory is scored by
-:func:`mintex.evaluate.evaluate`.  Printed per solver:
+:func:`mintex.physics.evaluate.evaluate`.  Printed per solver:
 
 - training time; batched and single-query time per trajectory; throughput of a
   batch of 1,000 queries (trajectories per second, best of 3);
-- delta = (J - J_ref) / J_ref on credited costs (see :mod:`mintex.evaluate`) over the
+- delta = (J - J_ref) / J_ref on credited costs (see :mod:`mintex.physics.evaluate`) over the
   queries the reference solved feasibly (min / p10 / median / mean / p90 / max, fraction <= 0.05);
 - the replayed terminal miss (median / p90 / max, fraction <= 0.05 m);
 - the mean residuals L1, L5, L6, L7 of the answers and the median L5, L6 (the co-state dynamics;
@@ -44,12 +44,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks._reference import pick_reference, ref_cost, reference_results  # noqa: E402
-from mintex import solvers  # noqa: E402
-from mintex.cli import parse_options  # noqa: E402
-from mintex.evaluate import evaluate  # noqa: E402
-from mintex.io import atomic_write_json, machine_info  # noqa: E402
-from mintex.pairs import sample_pairs  # noqa: E402
-from mintex.presets import paper_problem  # noqa: E402
+from mintex.physics.evaluate import evaluate  # noqa: E402
+from mintex.problem.pairs import sample_pairs  # noqa: E402
+from mintex.problem.presets import paper_problem  # noqa: E402
+from mintex.run import solvers  # noqa: E402
+from mintex.run.cli import parse_options  # noqa: E402
+from mintex.run.io import atomic_write_json, machine_info  # noqa: E402
 
 X0_MIN_SEPARATION = 10.0  # metres between an -x0 query start and the fixed goal (as sample_pairs uses)
 THROUGHPUT_BATCH = 1000

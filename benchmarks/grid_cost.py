@@ -5,7 +5,7 @@ losses' pair) and CasADi (a collocation-sized NLP's function), on the same point
 
 Prints a markdown table: per backend the median time of an evaluation of c and grad c for paper-static
 and for grid:paper-static@N, and their ratio.  The "torch, PINN step" column is what a PINN's
-training step asks of the field: c, grad c and dc/dt (:func:`mintex.threat.derivatives`) at 8 x 200
+training step asks of the field: c, grad c and dc/dt (:func:`mintex.problem.threat.derivatives`) at 8 x 200
 points that carry gradients, and the backward pass of a loss built on them (milliseconds per step).
 """
 
@@ -20,8 +20,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mintex import threat  # noqa: E402
-from mintex.presets import field_preset  # noqa: E402
+from mintex.problem import threat  # noqa: E402
+from mintex.problem.presets import field_preset  # noqa: E402
 
 
 def median_time(fn, repeats):

@@ -1,4 +1,4 @@
-"""The spread of every solver's answer under transformations that keep the optimum (mintex.scaling).
+"""The spread of every solver's answer under transformations that keep the optimum (mintex.physics.scaling).
 
     python benchmarks/invariance.py [--solvers collocation,reference,...] [--fields paper-static,...]
         [--transforms scale:1e2,turn:90,...] [--cases 4] [--seed 0] [--preset fast] [--lam-shift 0.5]
@@ -6,7 +6,7 @@
 
 For each field (paper fields: the pair (-10, -10) -> (10, 8); ``random:S`` / ``random-tv:S``: one pair
 drawn with seed S), each solver solves the problem and its transformed copies, each built afresh in a
-killable child process (:class:`mintex.isolation.SolverWorker`).  Transformations: every named one of
+killable child process (:class:`mintex.run.isolation.SolverWorker`).  Transformations: every named one of
 :data:`NAMED` (``--transforms`` picks some), then ``--cases`` random compositions of them (scale, turn,
 mirror, static: reversal).  ``shift`` compares lam + ``--lam-shift`` against c + ``--lam-shift`` on
 the same pair.  Printed per solve: status, feasibility, the evaluator's J and tf and their relative
@@ -15,7 +15,7 @@ differences from the untransformed problem; per solver the largest |dJ| / J and 
 Nothing is asserted: ``collocation``, ``reference`` and ``shooting-scipy`` (static) are expected within
 1e-6 (and ``tests/test_invariance.py`` asserts it on a few cases; rows beyond it are marked ``!``); the
 local ``shooting-gekko`` and the trained networks are measured (gekko and the conditioned networks work
-on the problem as given, the others on a copy in units near the paper's: :mod:`mintex.scaling`).
+on the problem as given, the others on a copy in units near the paper's: :mod:`mintex.physics.scaling`).
 """
 
 from __future__ import annotations
@@ -31,13 +31,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mintex import solvers  # noqa: E402
-from mintex.evaluate import score  # noqa: E402
-from mintex.isolation import SolverWorker  # noqa: E402
-from mintex.pairs import sample_pairs  # noqa: E402
-from mintex.presets import field_preset, paper_problem  # noqa: E402
-from mintex.problem import ProblemError  # noqa: E402
-from mintex.scaling import Symmetry  # noqa: E402
+from mintex.physics.evaluate import score  # noqa: E402
+from mintex.physics.scaling import Symmetry  # noqa: E402
+from mintex.problem.pairs import sample_pairs  # noqa: E402
+from mintex.problem.presets import field_preset, paper_problem  # noqa: E402
+from mintex.problem.spec import ProblemError  # noqa: E402
+from mintex.run import solvers  # noqa: E402
+from mintex.run.isolation import SolverWorker  # noqa: E402
 
 SCALES = (1e-3, 1e-2, 1e2, 1e3)
 NAMED = {**{f"scale:{k:g}": Symmetry(k) for k in SCALES}, "turn:90": Symmetry(turns=1),
@@ -179,7 +179,7 @@ def main(argv=None) -> int:
     summary(rows, names)
     print(f"total {time.perf_counter() - t0:.1f} s")
     if args.json:
-        from mintex.io import atomic_write_json, machine_info
+        from mintex.run.io import atomic_write_json, machine_info
 
         atomic_write_json(args.json, {"args": {k: v for k, v in vars(args).items()}, "rows": rows,
                                       "machine": machine_info()})

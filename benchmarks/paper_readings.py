@@ -15,7 +15,7 @@ for the third levels, each one change from r1: L1-L9 annealed with L10 fixed at 
 small w_L10 = 0.01, and the reference "heaviest" (Table I's largest weight: L5 on the time-varying
 field; on the static field it is L1, r1's, so that reading runs on the time-varying field only).
 A reading is given to compare as the options in which it differs from ``pinn --preset paper``
-(mintex/pinn/paper.py PaperConfig), so the design stays the same when the preset takes the closest
+(mintex/neural/pinn/paper.py PaperConfig), so the design stays the same when the preset takes the closest
 reading; ``run`` skips the run folders that are finished as that reading (their network's resolved
 configuration has its levels).  An unfinished folder begun under other preset defaults cannot be
 resumed (its stored options mean another configuration now): ``run`` says so and goes on with the next
@@ -47,8 +47,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mintex.presets import paper_results  # noqa: E402
-from mintex.runstore import RunStore  # noqa: E402
+from mintex.problem.presets import paper_results  # noqa: E402
+from mintex.run.runstore import RunStore  # noqa: E402
 
 FIELDS = ("paper-static", "paper-time-varying")
 LABEL = "pinn:paper"
@@ -81,7 +81,7 @@ EXTRAS = {  # the third levels, each one change from r1: (changed options, field
 
 def preset_defaults() -> dict:
     """``pinn --preset paper``'s values of the factors' options (PaperConfig and the preset's overrides)."""
-    from mintex import solvers
+    from mintex.run import solvers
     cfg = solvers.get("pinn").check_options("paper", {})
     return {key: getattr(cfg, key) for _, key, *_ in FACTORS.values()}
 
@@ -159,7 +159,7 @@ def finished(folder: Path, name: str, args) -> bool:
 
 def begun_otherwise(folder: Path, cmd: list[str]) -> bool:
     """Whether the run folder holds a run whose stored options of the network differ from ``cmd``'s."""
-    from mintex.variants import parse_solver_options
+    from mintex.run.variants import parse_solver_options
 
     store = RunStore(folder)
     try:

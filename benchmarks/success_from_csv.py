@@ -2,7 +2,7 @@
 
 Reports kept in docs/results/<date>/ hold their rows as CSV but not the run folder, so
 ``python -m mintex.report`` cannot be rerun on them.  This writes ``table_success_vs_tolerance``
-(CSV, LaTeX) and ``fig_success_vs_tolerance`` for those rows with :mod:`mintex.success`, the same
+(CSV, LaTeX) and ``fig_success_vs_tolerance`` for those rows with :mod:`mintex.report.success`, the same
 code the report uses; the problem's mode comes from the folder's ``config.json``.
 
     python benchmarks/success_from_csv.py docs/results/2026-12-15/paper-static [--out DIR]
@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from mintex import success
-from mintex.report import to_latex, write_table
+from mintex.report import success
+from mintex.report.build import to_latex, write_table
 
 NUMERIC_TEXT = ("status", "message", "solver", "preset", "costate_source", "delta_paper_vs")
 

@@ -1,7 +1,7 @@
 """Write the example gridded threat map: examples/radar.json and its values file examples/radar.npy.
 
 Four radar sites on the paper's 30 m workspace, each with the radar equation's 1/r^4 detection power
-(saturating near the site, faded to 0 at its range), summed, over a floor of 1 (mintex.gridmaps.radar_map;
+(saturating near the site, faded to 0 at its range), summed, over a floor of 1 (mintex.problem.gridmaps.radar_map;
 no downloaded data), on a 0.25 m grid of [-22.5, 22.5]^2: the workspace and the margin that paths may
 use without the box constraint.  The problem file names the values file relative to itself:
 
@@ -17,7 +17,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mintex.gridmaps import RADARS, radar_map  # noqa: E402
+from mintex.problem.gridmaps import RADARS, radar_map  # noqa: E402
 
 
 def main() -> None:

@@ -5,9 +5,9 @@
     python -m mintex.compare --solvers collocation:fast,collocation,pinn:paper,pinn:fast --repeats 3 \
         --option pinn:paper.anneal=false --out runs/variants
 
-One flat row per (trial, solver label, repeat) in ``runs/NAME/results.jsonl``: rows by :mod:`mintex.rows`,
-the folder by :mod:`mintex.runstore`, labels and repeats by :mod:`mintex.variants`, where the solves
-run by :mod:`mintex.executors`.  Make the report with ``python -m mintex.report runs/NAME``.
+One flat row per (trial, solver label, repeat) in ``runs/NAME/results.jsonl``: rows by :mod:`mintex.run.rows`,
+the folder by :mod:`mintex.run.runstore`, labels and repeats by :mod:`mintex.run.variants`, where the solves
+run by :mod:`mintex.run.executors`.  Make the report with ``python -m mintex.report runs/NAME``.
 
 See docs/benchmark.md (``python -m mintex.compare``).
 """
@@ -23,16 +23,16 @@ from pathlib import Path
 
 import numpy as np
 
-from mintex import executors
-from mintex import solvers as registry
-from mintex.cli import ArgumentParser, UsageError, run_main
-from mintex.evaluate import MISS_TOL_DIVISOR
-from mintex.loader import load_field_spec
-from mintex.problem import Problem, ProblemError, grid_margin_warning
-from mintex.progress import Progress, print_summary
-from mintex.rows import add_deltas, clean
-from mintex.runstore import CHECKPOINTS_FIELD, RunFolderBusy, RunLock, RunStore
-from mintex.variants import select_solvers, solver_config, variant
+from mintex.physics.evaluate import MISS_TOL_DIVISOR
+from mintex.problem.loader import load_field_spec
+from mintex.problem.spec import Problem, ProblemError, grid_margin_warning
+from mintex.run import executors
+from mintex.run import solvers as registry
+from mintex.run.cli import ArgumentParser, UsageError, run_main
+from mintex.run.progress import Progress, print_summary
+from mintex.run.rows import add_deltas, clean
+from mintex.run.runstore import CHECKPOINTS_FIELD, RunFolderBusy, RunLock, RunStore
+from mintex.run.variants import select_solvers, solver_config, variant
 
 PRESETS = ("fast", "paper", "smoke")
 DEFAULT_TIMEOUT = 120.0  # seconds per solve; the paper's Gekko runs took 10-600 s on an M1
@@ -98,9 +98,9 @@ def build_parser() -> ArgumentParser:
 
 
 def make_pairs(problem: Problem, trials: int, seed: int, min_sep: float, goal) -> np.ndarray:
-    """Seeded pairs (mintex.pairs.sample_pairs); with a fixed goal, the starts of the seeded
+    """Seeded pairs (mintex.problem.pairs.sample_pairs); with a fixed goal, the starts of the seeded
     draw that lie at least min_sep from it (prefix-stable in the number of trials)."""
-    from mintex.pairs import sample_pairs
+    from mintex.problem.pairs import sample_pairs
 
     if goal is None:
         return sample_pairs(problem.workspace, trials, seed, min_sep)
@@ -173,7 +173,7 @@ def check_resume(store: RunStore, config: dict, resume: bool) -> None:
 
 def resolve(args) -> dict:
     """Validate every option and return the run configuration (raises UsageError)."""
-    from mintex.pairs import default_min_separation
+    from mintex.problem.pairs import default_min_separation
 
     check_numbers(args)
     if args.min_separation is not None and not (np.isfinite(args.min_separation) and args.min_separation >= 0):
@@ -231,7 +231,7 @@ def _stop_on_sigterm():
 
 
 def take_folder(r: dict, resume: bool) -> RunLock:
-    """The run folder's writer lock (mintex.runstore.RunLock), after every check and before anything is
+    """The run folder's writer lock (mintex.run.runstore.RunLock), after every check and before anything is
     written; a folder another process writes is refused (UsageError: exit 2, naming its pid).  Under the
     lock the folder is checked again: it may have changed between resolve() and now."""
     try:
@@ -270,7 +270,7 @@ def main(argv=None) -> int:
 def write_run_files(store: RunStore, config: dict, pairs, problem, argv) -> tuple[dict, threading.Thread]:
     """The run folder before any solve: pairs first, then problem, solvers, config; the environment
     (machine info imports torch, seconds) is gathered in a thread while the first solves run."""
-    from mintex.io import machine_info, package_versions
+    from mintex.run.io import machine_info, package_versions
 
     store.path.mkdir(parents=True, exist_ok=True)
     store.write_json("pairs.json", pairs)

@@ -6,7 +6,7 @@ times, on different machines, added later) are scored and reported together.
 The sources must pose the same problem (``problem.json``, box constraint included) on the same
 endpoint pairs (``pairs.json``, compared on the trials they share).  The merged folder holds the
 trials finished in every source, each with every source's rows; the per-trial deltas are computed
-again over all of them (:func:`mintex.rows.add_deltas`: the best of a trial is the best of every
+again over all of them (:func:`mintex.run.rows.add_deltas`: the best of a trial is the best of every
 solver merged).  A solver label found in several sources is taken from the first that has it, and
 only if its solver, preset, options and repeats are the same in each (otherwise the merge is
 refused: give one of them a ``NAME:PRESET`` label).  Checkpoint records and trajectories come with
@@ -28,10 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from mintex.cli import ArgumentParser, UsageError, run_main
-from mintex.rows import add_deltas, clean
-from mintex.runstore import RunStore
-from mintex.solvers import paper_baselines
+from mintex.run.cli import ArgumentParser, UsageError, run_main
+from mintex.run.rows import add_deltas, clean
+from mintex.run.runstore import RunStore
+from mintex.run.solvers import paper_baselines
 
 SOLVER_KEYS = ("solver_classes", "solver_presets", "options", "solver_repeats")  # per label, must agree
 

@@ -20,14 +20,14 @@ import sys
 import time
 from pathlib import Path
 
-from mintex import solvers
-from mintex.cli import EXIT_FAILED, EXIT_OK, ArgumentParser, UsageError, parse_options, run_main
-from mintex.evaluate import MISS_TOL_DIVISOR
-from mintex.loader import load_problem
-from mintex.options import OptionError
-from mintex.problem import Problem, grid_margin_warning
-from mintex.rows import score_output, solve_record
-from mintex.trajectory import SolverOutput
+from mintex.physics.evaluate import MISS_TOL_DIVISOR
+from mintex.problem.loader import load_problem
+from mintex.problem.spec import Problem, grid_margin_warning
+from mintex.problem.trajectory import SolverOutput
+from mintex.run import solvers
+from mintex.run.cli import EXIT_FAILED, EXIT_OK, ArgumentParser, UsageError, parse_options, run_main
+from mintex.run.options import OptionError
+from mintex.run.rows import score_output, solve_record
 
 
 def resolve_solver(name: str, preset: str | None, options: dict) -> type[solvers.Solver]:
@@ -52,7 +52,7 @@ def run_solver(cls, problem: Problem, preset, options, timeout=None):
     if reason:
         return SolverOutput("failed", f"skipped: {reason}"), 0.0, 0.0
     if timeout is not None:
-        from mintex.isolation import SolverWorker
+        from mintex.run.isolation import SolverWorker
 
         with SolverWorker(cls.name, problem, preset, options, build_timeout=timeout) as w:
             if not w.start():
@@ -74,7 +74,7 @@ def run_solver(cls, problem: Problem, preset, options, timeout=None):
     return out, build, time.perf_counter() - t0
 
 
-result_record = solve_record  # the record this command prints (mintex.rows builds it)
+result_record = solve_record  # the record this command prints (mintex.run.rows builds it)
 
 
 def build_parser() -> ArgumentParser:
@@ -130,11 +130,11 @@ def main(argv=None) -> int:
     print(json.dumps(record))
     if out.trajectory is not None and out.trajectory.check() is None:
         if args.trajectory:
-            from mintex.evaluate import write_trajectory_csv
+            from mintex.run.io import write_trajectory_csv
 
             write_trajectory_csv(args.trajectory, problem, out.trajectory)
         if args.plot:
-            from mintex.plotting import plot_trajectories
+            from mintex.report.plotting import plot_trajectories
 
             plot_trajectories(problem, {cls.name: out.trajectory}, args.plot,
                               title=f"{cls.name}: J = {ev.cost:.4f}")

@@ -17,13 +17,13 @@ from __future__ import annotations
 import json
 import sys
 
-from mintex.cli import EXIT_OK, ArgumentParser, UsageError, parse_options, run_main
-from mintex.loader import load_field_spec
-from mintex.problem import ProblemError
+from mintex.problem.loader import load_field_spec
+from mintex.problem.spec import ProblemError
+from mintex.run.cli import EXIT_OK, ArgumentParser, UsageError, parse_options, run_main
 
 
 def build_parser() -> ArgumentParser:
-    from mintex.pinn.conditioned import SOLVERS as CLASSES
+    from mintex.neural.conditioned import SOLVERS as CLASSES
 
     presets = tuple(dict.fromkeys(p for cls in CLASSES.values() for p in cls.presets))
     ap = ArgumentParser(prog="python -m mintex.train", description=__doc__.split("\n")[0])
@@ -76,9 +76,9 @@ def main(argv=None) -> int:
     if args.box_constraint is not None:
         problem = problem.with_box_constraint(args.box_constraint == "true")
 
-    from mintex import solvers
-    from mintex.pinn.conditioned_model import save_checkpoint
-    from mintex.pinn.conditioned_train import train_model
+    from mintex.neural.pinn.conditioned_model import save_checkpoint
+    from mintex.neural.pinn.conditioned_train import train_model
+    from mintex.run import solvers
 
     try:
         cls = solvers.get(args.solver)

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mintex.solvers import Solver, register
-from mintex.trajectory import SolverOutput, Trajectory
+from mintex.problem.trajectory import SolverOutput, Trajectory
+from mintex.run.solvers import Solver, register
 
 
 @dataclass

@@ -14,7 +14,7 @@
 - ``fake-noisy`` (stochastic per solve) and ``fake-trained`` (stochastic at build, conditioned; registered
   only with $MINTEX_FAKE_CONDITIONED set): an arc whose bend follows option ``seed``, so rows show which
   seed a repeat got.
-- ``fake-checkpoints``: the straight line with two intermediate answers (when mintex.trajectory has
+- ``fake-checkpoints``: the straight line with two intermediate answers (when mintex.problem.trajectory has
   ``Checkpoint``).
 """
 
@@ -29,8 +29,8 @@ import time
 
 import numpy as np
 
-from mintex.solvers import Solver, register
-from mintex.trajectory import SolverOutput, Trajectory
+from mintex.problem.trajectory import SolverOutput, Trajectory
+from mintex.run.solvers import Solver, register
 
 ARC_HALF_ANGLE = 0.3
 
@@ -197,7 +197,7 @@ if os.environ.get("MINTEX_FAKE_CONDITIONED"):  # only where asked: the registry 
 
 
 try:
-    from mintex.trajectory import Checkpoint
+    from mintex.problem.trajectory import Checkpoint
 except ImportError:  # checkpoints not in this tree: fake-checkpoints is not registered
     Checkpoint = None
 

@@ -3,7 +3,7 @@ very same problems, and "reference agrees with collocation" compares like with l
 
 import os
 
-from mintex.problem import RBF, Field, Problem
+from mintex.problem.spec import RBF, Field, Problem
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 WS = ((-15.0, 15.0), (-15.0, 15.0))

@@ -16,7 +16,7 @@ if str(ROOT) not in sys.path:
 
 import tests.fake_solvers  # noqa: E402,F401 - registers the fake solvers in this process
 from benchmarks import _reference as ref  # noqa: E402
-from mintex.problem import Field, Problem  # noqa: E402
+from mintex.problem.spec import Field, Problem  # noqa: E402
 
 WS = ((-15.0, 15.0), (-15.0, 15.0))
 BASE = Problem(WS, 10.0, 0.0, Field("static", (), 1.0, 5.0), (-5.0, 0.0), (5.0, 0.0))

@@ -8,15 +8,16 @@ import json
 import numpy as np
 import pytest
 
-from mintex import compare, solve, solvers
-from mintex.cli import run_main
-from mintex.evaluate import evaluate
-from mintex.lower_bound import edge_distance, free_lower_bound, leave_bound, lower_bound
-from mintex.pinn.losses import constraint_excursion, workspace_penalty
-from mintex.presets import paper_problem
-from mintex.problem import RBF, Field, Problem, ProblemError, grid_points, grown, solve_domain
-from mintex.scaling import reflected, rescaled, reversed_endpoints, rotated, shifted
-from mintex.trajectory import Trajectory
+from mintex import compare, solve
+from mintex.neural.pinn.losses import constraint_excursion, workspace_penalty
+from mintex.physics.evaluate import evaluate
+from mintex.physics.lower_bound import edge_distance, free_lower_bound, leave_bound, lower_bound
+from mintex.physics.scaling import reflected, rescaled, reversed_endpoints, rotated, shifted
+from mintex.problem.presets import paper_problem
+from mintex.problem.spec import RBF, Field, Problem, ProblemError, grid_points, grown, solve_domain
+from mintex.problem.trajectory import Trajectory
+from mintex.run import solvers
+from mintex.run.cli import run_main
 
 WS = ((-5.0, 5.0), (-5.0, 5.0))
 # A wide peak below the start-goal line near the top wall: the best path goes over it, out of the box.
@@ -115,7 +116,7 @@ def test_the_reference_grows_its_domain_while_the_answer_touches_its_edge():
     out, ev = run("reference", FREE, {"domain_margin": 0.05})
     assert out.status == "ok" and out.info["domain_grown"] == [0.05, 0.1, 0.2]
     box = out.info["domain"]
-    # The workspace grown by 0.4 x its side, 4 m: +-9 m, in the solver's units of 0.25 m (mintex.scaling).
+    # The workspace grown by 0.4 x its side, 4 m: +-9 m, in the solver's units of 0.25 m (mintex.physics.scaling).
     assert box == [[-36.0, 36.0], [-36.0, 36.0]]
     assert out.info["domain_clearance"] > 0.1
     default = run("reference", FREE)[1]
@@ -151,7 +152,7 @@ def test_a_run_states_its_mode_and_resume_keeps_it(tmp_path):
 
 def test_paper_pair_one_leaves_the_box_by_3_m_and_costs_less():
     """The issue's example, make-benchmark static trial 1: 6.038 in the box, 5.395 without it."""
-    from mintex.pairs import sample_pairs
+    from mintex.problem.pairs import sample_pairs
 
     start, goal = sample_pairs(paper_problem().workspace, 2, 0)[1]
     prob = paper_problem().with_endpoints(start, goal)
@@ -167,7 +168,7 @@ def test_a_problem_with_the_key_false_is_not_equal_to_one_without():
 
 
 def test_mintex_solve_answers_the_unconstrained_problem_and_its_plot_shows_the_path(tmp_path, capsys):
-    from mintex.plotting import frame
+    from mintex.report.plotting import frame
 
     path = tmp_path / "p.json"
     path.write_text(FREE.dumps())

@@ -7,9 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-from mintex import solvers
-from mintex.evaluate import recover_costates, score
-from mintex.presets import paper_problem
+from mintex.physics.evaluate import recover_costates, score
+from mintex.problem.presets import paper_problem
+from mintex.run import solvers
 
 pytest.importorskip("casadi")
 pytest.importorskip("skfmm")
@@ -120,9 +120,8 @@ def test_cli_failure_exits_1(tmp_path):
 
 
 def test_replay_check_rejects_chattering_headings():
-    from mintex.baselines._nlp import kinematic_miss
-
-    from mintex.trajectory import Trajectory
+    from mintex.methods.transcription import kinematic_miss
+    from mintex.problem.trajectory import Trajectory
 
     start, goal = np.array([0.0, 0.0]), np.array([4.0, 0.0])  # v = 2: 2 s along x1
     t = np.linspace(0.0, 2.0, 201)

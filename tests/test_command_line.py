@@ -19,9 +19,10 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import tests.fake_solvers  # noqa: E402,F401 - registers the fake solvers in this process
-from mintex import compare, tables  # noqa: E402
-from mintex.cli import EXIT_PIPE, run_main  # noqa: E402
-from mintex.runstore import LOCK_NAME, RunFolderBusy, RunLock, RunStore  # noqa: E402
+from mintex import compare  # noqa: E402
+from mintex.report import tables  # noqa: E402
+from mintex.run.cli import EXIT_PIPE, run_main  # noqa: E402
+from mintex.run.runstore import LOCK_NAME, RunFolderBusy, RunLock, RunStore  # noqa: E402
 
 SKIP_REASON = "fake-static handles static fields only, not time_varying"  # Solver.skip of fake-static
 
@@ -129,7 +130,7 @@ def test_list_into_head_exits_quietly():
 
 def test_broken_pipe_of_another_pipe_is_not_hidden():
     """A BrokenPipeError from a pipe other than stdout/stderr is a bug: its traceback stays."""
-    code = ("import os, sys\nfrom mintex.cli import run_main\n"
+    code = ("import os, sys\nfrom mintex.run.cli import run_main\n"
             "def main(argv):\n    r, w = os.pipe()\n    os.close(r)\n    os.write(w, b'x')\n"
             "sys.exit(run_main(main))\n")
     p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env(), capture_output=True, text=True,
@@ -160,7 +161,7 @@ def test_solver_table_notes_skipped_rows(tv_run, tmp_path):
     t = tables.solver_table(rows, ["fake-static", "fake-line"]).set_index("solver")
     assert t.loc["fake-static", "note"] == f"skipped 2/2: {SKIP_REASON}" and t.loc["fake-static", "skipped"] == 2
     assert t.loc["fake-line", "note"] == ""
-    from mintex import report
+    from mintex.report import build as report
 
     out = report.make_report(run, tmp_path / "rep", figures=False)
     assert f"skipped 2/2: {SKIP_REASON}" in (out / "index.md").read_text()
@@ -272,7 +273,7 @@ def test_lock_of_a_holder_whose_forked_child_lives_on_is_released(tmp_path):
     SIGKILLed the folder is free, though the child still runs."""
     out = tmp_path / "run"
     # The child tells the holder it runs (after its fork hooks) before the holder names it.
-    code = ("import os, sys, time\nfrom mintex.runstore import RunStore\n"
+    code = ("import os, sys, time\nfrom mintex.run.runstore import RunStore\n"
             "lock = RunStore(sys.argv[1]).lock()\nr, w = os.pipe()\npid = os.fork()\n"
             "if pid == 0:\n    os.write(w, b'x')\n    time.sleep(120)\n    os._exit(0)\n"
             "os.read(r, 1)\nprint(pid, flush=True)\ntime.sleep(120)\n")
@@ -311,7 +312,7 @@ def test_a_stale_lock_file_is_no_run(tmp_path, fields, monkeypatch):
 
 # -- the delta box plot: symlog, zero marked --------------------------------------------------
 def test_box_delta_is_on_a_symlog_axis_with_the_zero_line(tmp_path, monkeypatch):
-    from mintex import figures
+    from mintex.report import figures
 
     made = []
 

@@ -19,10 +19,14 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import tests.fake_solvers  # noqa: E402,F401 - registers the fake solvers in this process
-from mintex import compare, solvers, variants  # noqa: E402
-from mintex.cli import UsageError, run_main  # noqa: E402
-from mintex.rows import derive_seed  # noqa: E402
-from mintex.runstore import ROW_KEYS, RunStore, add_deltas, strip_timings  # noqa: E402
+from mintex import compare  # noqa: E402
+from mintex.run import (  # noqa: E402
+    solvers,  # noqa: E402
+    variants,
+)
+from mintex.run.cli import UsageError, run_main  # noqa: E402
+from mintex.run.rows import derive_seed  # noqa: E402
+from mintex.run.runstore import ROW_KEYS, RunStore, add_deltas, strip_timings  # noqa: E402
 from tests.fake_solvers import ARC_HALF_ANGLE  # noqa: E402
 
 LAM, BASE, SPEED = 0.0, 1.0, 10.0
@@ -414,8 +418,8 @@ def test_derived_seeds_differ_across_repeats_and_are_stable():
     assert len(set(seeds.values())) == 9 and all(0 <= v < 2 ** 31 for v in seeds.values())
     assert derive_seed(4, "pinn:paper", 0, 0) != derive_seed(4, "pinn", 0, 0) != derive_seed(5, "pinn", 0, 0)
     assert derive_seed(4, "nn-x0", 1) == derive_seed(4, "nn-x0", 1) != derive_seed(4, "nn-x0", 2)
-    code = "from mintex.rows import derive_seed; print([derive_seed(4, 'pinn:paper', r, t) for r in range(3) " \
-           "for t in range(3)])"
+    code = ("from mintex.run.rows import derive_seed; "
+            "print([derive_seed(4, 'pinn:paper', r, t) for r in range(3) for t in range(3)])")
     for hash_seed in ("1", "2"):  # another process, another str-hash salt: the same seeds
         e = {**env(), "PYTHONHASHSEED": hash_seed}
         p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=e, capture_output=True, text=True)
@@ -452,7 +456,7 @@ def test_repeat_rows_seeds_and_deltas(repeat_run):
                                         for s in REPEAT_SOLVERS}
 
 
-@pytest.mark.skipif(not HAS_CHECKPOINTS, reason="mintex.trajectory has no Checkpoint")
+@pytest.mark.skipif(not HAS_CHECKPOINTS, reason="mintex.problem.trajectory has no Checkpoint")
 def test_checkpoints_are_stored_beside_the_rows(repeat_run):
     recs = RunStore(repeat_run).checkpoints()
     assert [(c["trial"], c["label"]) for c in recs] == [(t, lab) for t in range(REPEAT_TRIALS)
@@ -486,7 +490,7 @@ def test_variant_options_parse_per_label():
 
 
 def test_repeats_seed_only_what_is_random():
-    from mintex import variants
+    from mintex.run import variants
 
     labels = ["pinn-shooting", "pinn-shooting:smoke", "collocation", "pinn"]
     options = {"pinn-shooting": {"guess": "line"}, "pinn-shooting:smoke": {}, "collocation": {}, "pinn": {}}

@@ -12,16 +12,17 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from mintex import solve as solve_cli  # noqa: E402
-from mintex import solvers, threat  # noqa: E402
 from mintex import train as train_cli  # noqa: E402
-from mintex.cli import run_main  # noqa: E402
-from mintex.evaluate import evaluate  # noqa: E402
-from mintex.options import OptionError  # noqa: E402
-from mintex.pinn import conditioned as C  # noqa: E402
-from mintex.pinn import conditioned_model as M  # noqa: E402
-from mintex.pinn import conditioned_train as T  # noqa: E402
-from mintex.presets import paper_problem  # noqa: E402
-from mintex.problem import Field, Problem  # noqa: E402
+from mintex.neural import conditioned as C  # noqa: E402
+from mintex.neural.pinn import conditioned_model as M  # noqa: E402
+from mintex.neural.pinn import conditioned_train as T  # noqa: E402
+from mintex.physics.evaluate import evaluate  # noqa: E402
+from mintex.problem import threat  # noqa: E402
+from mintex.problem.presets import paper_problem  # noqa: E402
+from mintex.problem.spec import Field, Problem  # noqa: E402
+from mintex.run import solvers  # noqa: E402
+from mintex.run.cli import run_main  # noqa: E402
+from mintex.run.options import OptionError  # noqa: E402
 
 TINY = {"epochs": 15}  # on top of the smoke preset: seconds, quality irrelevant
 # A small fast-marching fit (nn-* smoke, or the pinn-* warm start in a test): seconds.
@@ -157,7 +158,7 @@ def test_options_are_validated():
 def test_conditioned_solvers_are_registered_with_honest_descriptions(name):
     entry = solvers.discover()[name]
     cls = entry.cls
-    assert entry.module == "mintex.pinn.conditioned" and cls.conditioned
+    assert entry.module == "mintex.neural.conditioned" and cls.conditioned
     assert cls.presets == tuple(cls.preset_overrides)  # presets are the override dicts' names
     desc = cls.description
     assert ("start and goal" if name.endswith("-pair") else "conditioned on the start") in desc
@@ -303,7 +304,7 @@ def test_fast_marching_teacher_paths_are_straight_on_a_uniform_field():
 def test_fast_marching_fit_trains_and_detours_around_a_peak():
     """One peak just below the start-goal line: the nn-x0 path (fitted to fast-marching paths)
     detours above it and costs much less than the straight line."""
-    from mintex.problem import RBF
+    from mintex.problem.spec import RBF
 
     peak = RBF(2.0, (0.0, -0.7), ((0.5, 0.0), (0.0, 0.5)))
     prob = Problem(((-15.0, 15.0), (-15.0, 15.0)), 10.0, 0.0, Field("static", (peak,), 1.0, 5.0),

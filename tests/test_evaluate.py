@@ -7,12 +7,18 @@ import torch
 from scipy.integrate import solve_ivp
 from scipy.special import erf
 
-from mintex import threat
-from mintex.evaluate import evaluate, recover_costates, relative_gaps, trajectory_table, write_trajectory_csv
-from mintex.presets import paper_problem
-from mintex.problem import RBF, Field, Problem
-from mintex.residuals import desired_hamiltonian, residual_terms
-from mintex.trajectory import Trajectory
+from mintex.physics.evaluate import (
+    evaluate,
+    recover_costates,
+    relative_gaps,
+    trajectory_table,
+)
+from mintex.physics.residuals import desired_hamiltonian, residual_terms
+from mintex.problem import threat
+from mintex.problem.presets import paper_problem
+from mintex.problem.spec import RBF, Field, Problem
+from mintex.problem.trajectory import Trajectory
+from mintex.run.io import write_trajectory_csv
 
 WS = ((-15.0, 15.0), (-15.0, 15.0))
 

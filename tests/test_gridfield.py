@@ -1,4 +1,5 @@
-"""Gridded threat fields (mintex.gridfield, mintex.gridmaps): the spline's backends against each other and
+"""Gridded threat fields (mintex.problem.gridfield, mintex.problem.gridmaps): the spline's backends against each
+other and
 finite differences, interpolation and clamping, the coefficient lower bound, bad maps refused in one
 line (and a fuzz of the grid object), the sampled paper field solved at the analytic cost, the
 invariances, the example map end to end."""
@@ -15,13 +16,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mintex import solvers, threat
-from mintex.evaluate import score
-from mintex.gridfield import Grid
-from mintex.loader import load_problem, problem_from_json
-from mintex.presets import field_preset, paper_problem
-from mintex.problem import Field, Problem, ProblemError
-from mintex.scaling import Symmetry
+from mintex.physics.evaluate import score
+from mintex.physics.scaling import Symmetry
+from mintex.problem import threat
+from mintex.problem.gridfield import Grid
+from mintex.problem.loader import load_problem, problem_from_json
+from mintex.problem.presets import field_preset, paper_problem
+from mintex.problem.spec import Field, Problem, ProblemError
+from mintex.run import solvers
 from tests.known_problems import ROOT, WS
 
 RNG = np.random.default_rng(7)
@@ -127,7 +129,7 @@ def test_the_spline_interpolates_the_values_and_is_clamped_outside():
 
 
 def test_the_coefficient_bound_lies_below_the_field_on_every_square():
-    from mintex.lower_bound import grid_square_rates
+    from mintex.physics.lower_bound import grid_square_rates
 
     prob = Problem(WS, 10.0, 0.1, FIELDS["static"], (-10.0, -10.0), (10.0, 8.0))
     g = np.linspace(-15, 15, 47)
@@ -174,7 +176,7 @@ def test_a_bad_map_is_refused_in_one_line_naming_the_defect(case):
 
 
 def test_bad_map_files_exit_2_with_one_line_and_write_nothing(tmp_path, monkeypatch):
-    from mintex import gridmaps
+    from mintex.problem import gridmaps
 
     def run(problem, *files):
         path = tmp_path / "p.json"
@@ -285,7 +287,7 @@ def test_the_example_map_solves_from_a_fresh_clone(tmp_path):
     assert r.returncode == 0, r.stderr
     row = json.loads(r.stdout)
     assert row["status"] == "ok" and row["feasible"] and out.stat().st_size > 1000
-    from mintex.gridmaps import radar_map
+    from mintex.problem.gridmaps import radar_map
 
     # The stored map is radar_map()'s, to an ulp: numpy's vectorized exp rounds differently on some CPUs
     # (1 ulp on 169 of 32,761 values on an AMD EPYC, 2026-12-24).
@@ -308,7 +310,7 @@ def test_ponn_converges_on_the_radar_map_with_its_grid_check_tolerance():
     """Radar pair 0 of the benchmark: the spline's floor keeps every start's check residual above 1e-5
     (the analytic fields' check_tol), and check_tol_grid accepts the optimum (collocation's cost)."""
     from mintex.compare import make_pairs
-    from mintex.pairs import default_min_separation
+    from mintex.problem.pairs import default_min_separation
 
     field = load_problem(f"{ROOT}/examples/radar.json").with_box_constraint(False)
     (start, goal), = make_pairs(field, 1, 0, default_min_separation(field.workspace), None)
@@ -326,7 +328,7 @@ def test_shooting_scipy_returns_the_joined_multiple_shooting_extremal_where_sing
     """Radar pair 1 of the benchmark: the single-arc polish of the multiple-shooting seed lands metres
     off the goal (a loop through both discs was the answer, J 11.6); the joined arcs are the optimum."""
     from mintex.compare import make_pairs
-    from mintex.pairs import default_min_separation
+    from mintex.problem.pairs import default_min_separation
 
     field = load_problem(f"{ROOT}/examples/radar.json").with_box_constraint(False)
     start, goal = make_pairs(field, 2, 0, default_min_separation(field.workspace), None)[1]
@@ -355,13 +357,14 @@ def test_the_conditioned_networks_train_and_answer_on_a_gridded_field(name):
 
 
 def test_the_grid_limit_on_magnitudes_is_the_problems():
-    from mintex import gridfield, problem
+    from mintex.problem import gridfield
+    from mintex.problem import spec as problem
 
     assert gridfield.MAX_MAGNITUDE == problem.MAX_MAGNITUDE
 
 
 def test_a_map_smaller_than_the_unconstrained_domain_is_warned_about(tmp_path):
-    from mintex.problem import grid_margin_warning
+    from mintex.problem.spec import grid_margin_warning
 
     small = Field("static", (), 1.0, 1.0, Grid((-15.0, 15.0), (-15.0, 15.0), np.ones((8, 8))))
     prob = Problem(WS, 10.0, 0.0, small, (-10.0, -10.0), (10.0, 8.0), box_constraint=False)

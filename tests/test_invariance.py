@@ -1,4 +1,4 @@
-"""Answers that do not depend on units or orientation (metamorphic tests; see mintex.scaling).
+"""Answers that do not depend on units or orientation (metamorphic tests; see mintex.physics.scaling).
 
 The same problem in other units, turned, mirrored, reversed (static fields) or with a constant moved
 between c and lam has the same optimal J and tf.  The transformations themselves are checked exactly on
@@ -14,11 +14,8 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from mintex import solvers
-from mintex.evaluate import evaluate, miss_tolerance, score
-from mintex.pairs import sample_pairs
-from mintex.presets import field_preset, paper_problem
-from mintex.scaling import (
+from mintex.physics.evaluate import evaluate, miss_tolerance, score
+from mintex.physics.scaling import (
     PAPER_LENGTH,
     PAPER_RATE,
     PAPER_TIME,
@@ -34,8 +31,11 @@ from mintex.scaling import (
     shifted,
     time_scale,
 )
-from mintex.solvers import Solver
-from mintex.trajectory import SolverOutput, Trajectory
+from mintex.problem.pairs import sample_pairs
+from mintex.problem.presets import field_preset, paper_problem
+from mintex.problem.trajectory import SolverOutput, Trajectory
+from mintex.run import solvers
+from mintex.run.solvers import Solver
 
 SCALES = (1e-3, 1e-2, 1e2, 1e3)
 REL = 1e-6  # the agreement the classical solvers must reach
@@ -318,8 +318,8 @@ def test_reference_static(seed, transform):
 def test_pairs_and_message_follow_the_units():
     """Default pair sampling is relative to the workspace (the same pairs in other units) and a
     scaled solve's message says which units its numbers are in."""
-    from mintex.pairs import default_min_separation, sample_pairs
-    from mintex.scaling import Scale
+    from mintex.physics.scaling import Scale
+    from mintex.problem.pairs import default_min_separation, sample_pairs
 
     assert default_min_separation(PAPER.workspace) == 10.0
     big = rescaled(PAPER, 1024.0)

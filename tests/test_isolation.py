@@ -19,8 +19,8 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import tests.fake_solvers  # noqa: E402,F401 - registers the fake solvers in this process
-from mintex.isolation import SolverWorker  # noqa: E402
-from mintex.presets import paper_problem  # noqa: E402
+from mintex.problem.presets import paper_problem  # noqa: E402
+from mintex.run.isolation import SolverWorker  # noqa: E402
 
 pytestmark = pytest.mark.skipif(os.name != "posix", reason="process groups are POSIX")
 
@@ -29,8 +29,8 @@ pytestmark = pytest.mark.skipif(os.name != "posix", reason="process groups are P
 PARENT = r"""
 import sys, threading
 sys.path.insert(0, sys.argv[1])
-from mintex.isolation import SolverWorker
-from mintex.presets import paper_problem
+from mintex.run.isolation import SolverWorker
+from mintex.problem.presets import paper_problem
 
 problem = paper_problem("paper-static")
 
@@ -162,7 +162,7 @@ class _MarksClose:
 
 
 def _pool_worker_that_holds_a_solver(parent_pid, marker):
-    from mintex import executors
+    from mintex.run import executors
 
     executors._pool_init(parent_pid)
     executors._CACHE[("run", "label", None)] = _MarksClose(marker)

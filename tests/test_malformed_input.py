@@ -18,13 +18,15 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mintex import compare, loader, solve, solvers
+from mintex import compare, solve
 from mintex import train as train_cli
-from mintex.cli import run_main
-from mintex.evaluate import score
-from mintex.loader import MAX_FILE_BYTES, load_field_spec, load_problem, loads_problem, problem_from_json
-from mintex.problem import MAX_MAGNITUDE, MAX_PEAKS, Problem, ProblemError
-from mintex.trajectory import SolverOutput, Trajectory
+from mintex.physics.evaluate import score
+from mintex.problem import loader
+from mintex.problem.loader import MAX_FILE_BYTES, load_field_spec, load_problem, loads_problem, problem_from_json
+from mintex.problem.spec import MAX_MAGNITUDE, MAX_PEAKS, Problem, ProblemError
+from mintex.problem.trajectory import SolverOutput, Trajectory
+from mintex.run import solvers
+from mintex.run.cli import run_main
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = {
@@ -160,7 +162,7 @@ def test_cli_subprocess_non_utf8_file(tmp_path, cli):
 
 
 def test_a_preset_name_in_a_problem_is_resolved_by_the_loader_only():
-    from mintex.presets import paper_field
+    from mintex.problem.presets import paper_field
 
     assert loads_problem(json.dumps(dict(EXAMPLE, field="paper-static"))).field == paper_field()
     with pytest.raises(ProblemError, match='^field = "paper-static": expected a JSON object'):
@@ -325,11 +327,11 @@ def test_valid_problems_give_a_row_from_a_real_solver(spec):
 
 
 # ----------------------------------------------------------------- import structure
-def _mintex_imports() -> dict[str, set[str]]:
-    """Module -> the mintex modules it imports, at module level or inside functions (not under TYPE_CHECKING)."""
-    pkg = ROOT / "mintex"
+def _mintex_imports(typing: bool = True) -> dict[str, set[str]]:
+    """Module -> the modules of mintex and baselines it imports, at module level, inside functions and (with
+    ``typing``) under TYPE_CHECKING."""
     names = {".".join(p.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__"): p
-             for p in pkg.rglob("*.py")}
+             for pkg in ("mintex", "baselines") for p in (ROOT / pkg).rglob("*.py")}
     graph = defaultdict(set)
     for name, path in names.items():
         tree = ast.parse(path.read_text())
@@ -337,7 +339,7 @@ def _mintex_imports() -> dict[str, set[str]]:
                        if isinstance(guard, ast.If) and "TYPE_CHECKING" in ast.unparse(guard.test)
                        for stmt in guard.body for n in ast.walk(stmt)}
         for node in ast.walk(tree):
-            if id(node) in typing_only:
+            if id(node) in typing_only and not typing:
                 continue
             if isinstance(node, ast.Import):
                 targets = [a.name for a in node.names]
@@ -345,13 +347,14 @@ def _mintex_imports() -> dict[str, set[str]]:
                 targets = [node.module, *(f"{node.module}.{a.name}" for a in node.names)]
             else:
                 continue
-            graph[name] |= {t for t in targets if t in names and t not in (name, "mintex")}
+            graph[name] |= {t for t in targets if t in names and t not in (name, "mintex", "baselines")}
     return graph
 
 
 def test_no_import_cycles_inside_mintex():
     graph = _mintex_imports()
-    assert "mintex.threat" in graph["mintex.problem"] and "mintex.problem" in graph["mintex.presets"]
+    assert "mintex.problem.threat" in graph["mintex.problem.spec"]
+    assert "mintex.problem.spec" in graph["mintex.problem.presets"]
     state: dict[str, int] = {}
 
     def visit(node, trail):
@@ -365,3 +368,47 @@ def test_no_import_cycles_inside_mintex():
     for node in sorted(graph):
         if node not in state:
             visit(node, [])
+
+
+def test_the_import_cycle_check_sees_type_level_imports(tmp_path):
+    # the old circles were under TYPE_CHECKING: the check must see them
+    graph = _mintex_imports(typing=True)
+    assert "mintex.methods.shooting.options" in graph["mintex.methods.shooting.static"]
+    assert "mintex.methods.shooting.options" not in _mintex_imports(typing=False)["mintex.methods.shooting.static"]
+
+
+def _reachable(graph, start):
+    seen, todo = set(), [start]
+    while todo:
+        for nxt in graph[todo.pop()] - seen:
+            seen.add(nxt)
+            todo.append(nxt)
+    return seen
+
+
+def test_solvers_do_not_import_each_other():
+    from mintex.run import solvers
+
+    modules = {e.module for e in solvers.entries()}
+    assert {"baselines.collocation", "mintex.neural.ponn", "mintex.neural.pinn_shooting"} <= modules
+    graph = _mintex_imports()
+    for mod in sorted(modules):
+        others = _reachable(graph, mod) & (modules - {mod})
+        assert not others, f"{mod} imports the solver module(s) {sorted(others)}"
+
+
+def test_packages_are_layered():
+    """problem imports nothing else of mintex; physics only problem; the solvers never the runner's commands
+    or the report."""
+    graph = _mintex_imports()
+    allowed = {"mintex.problem": ("mintex.problem",), "mintex.physics": ("mintex.problem", "mintex.physics"),
+               "mintex.methods": ("mintex.problem", "mintex.physics", "mintex.methods", "mintex.run.options")}
+    for mod, targets in graph.items():
+        for pkg, ok in allowed.items():
+            if mod == pkg or mod.startswith(pkg + "."):
+                bad = [t for t in targets if not t.startswith(ok)]
+                assert not bad, f"{mod} imports {bad}"
+    for mod in ("baselines.collocation", "mintex.neural.ponn", "mintex.neural.pinn_shooting"):
+        above = ("mintex.report", "mintex.compare", "mintex.solve")
+        bad = [t for t in _reachable(graph, mod) if t.startswith(above)]
+        assert not bad, f"{mod} reaches {bad}"

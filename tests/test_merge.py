@@ -15,9 +15,10 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import tests.fake_solvers  # noqa: E402,F401 - registers the fake solvers in this process
-from mintex import merge, report  # noqa: E402
-from mintex.cli import run_main  # noqa: E402
-from mintex.runstore import RunStore  # noqa: E402
+from mintex import merge  # noqa: E402
+from mintex.report import build as report  # noqa: E402
+from mintex.run.cli import run_main  # noqa: E402
+from mintex.run.runstore import RunStore  # noqa: E402
 from tests.test_compare import comparable, rows_of, run_compare  # noqa: E402
 
 WHOLE = "fake-line,fake-arc,fake-checkpoints"

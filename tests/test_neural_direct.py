@@ -1,4 +1,4 @@
-"""Tests of ``neural-direct`` (mintex/pinn/direct.py): a direct method with a neural path."""
+"""Tests of ``neural-direct`` (mintex/neural/direct.py): a direct method with a neural path."""
 
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from mintex.evaluate import evaluate  # noqa: E402
-from mintex.pinn.recipes import make_config, train  # noqa: E402
-from mintex.problem import Field, Problem  # noqa: E402
-from mintex.trajectory import Trajectory  # noqa: E402
+from mintex.neural.recipes import make_config, train  # noqa: E402
+from mintex.physics.evaluate import evaluate  # noqa: E402
+from mintex.problem.spec import Field, Problem  # noqa: E402
+from mintex.problem.trajectory import Trajectory  # noqa: E402
 
 LAM, BASE, V = 0.5, 2.0, 10.0
 ND = "neural-direct"
@@ -45,7 +45,7 @@ def test_short_training_on_a_uniform_field_reaches_the_straight_line():
 
 def test_least_cost_detour_is_kept():
     # one peak on the start-goal line: a symmetric field gives mirror detours of equal cost
-    from mintex.problem import RBF
+    from mintex.problem.spec import RBF
 
     peak = RBF(2.0, (0.0, 0.0), ((0.5, 0.0), (0.0, 0.5)))
     prob = Problem(((-15.0, 15.0), (-15.0, 15.0)), V, 0.0, Field("static", (peak,), 1.0, 5.0),
@@ -65,7 +65,7 @@ def test_least_cost_detour_is_kept():
 def _edge_problem() -> Problem:
     # start and goal 1 m below the top edge, a peak between them below their line: the
     # cheapest way round it leaves the [-15, 15]^2 box over the top
-    from mintex.problem import RBF
+    from mintex.problem.spec import RBF
 
     peak = RBF(2.0, (0.0, 11.5), ((0.3, 0.0), (0.0, 0.3)))
     return Problem(((-15.0, 15.0), (-15.0, 15.0)), V, 0.0, Field("static", (peak,), 1.0, 5.0),

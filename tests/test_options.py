@@ -1,10 +1,10 @@
-"""mintex.options: one way to turn option dicts into typed configs, one error format for every solver."""
+"""mintex.run.options: one way to turn option dicts into typed configs, one error format for every solver."""
 
 from dataclasses import dataclass
 
 import pytest
 
-from mintex.options import apply_options, check_choice
+from mintex.run.options import apply_options, check_choice
 
 
 @dataclass
@@ -46,8 +46,8 @@ def test_unknown_keys_name_the_key_and_the_known_ones():
 @pytest.mark.parametrize("name", ["collocation", "reference", "shooting-scipy", "shooting-gekko", "pinn",
                                   "pinn-x0", "pinn-pair", "nn-x0", "nn-pair"])
 def test_every_solver_reports_a_bad_option_the_same_way(name):
-    from mintex import solvers
-    from mintex.presets import paper_problem
+    from mintex.problem.presets import paper_problem
+    from mintex.run import solvers
 
     cls = solvers.get(name)
     with pytest.raises(ValueError, match=r"^option 'no_such_option': unknown"):
@@ -59,7 +59,7 @@ def test_every_solver_reports_a_bad_option_the_same_way(name):
                                               ("paper", "epochs", -5), ("paper", "costate_depth", 0),
                                               ("smoke", "n_out", 0)])
 def test_pinn_rejects_sizes_and_counts_out_of_range(preset, key, value):
-    from mintex.pinn.recipes import make_config
+    from mintex.neural.recipes import make_config
 
     with pytest.raises(ValueError, match=rf"^option {key} = {value}: must be "):
         make_config(preset, {key: value})

@@ -1,4 +1,4 @@
-"""The open choices of ``pinn --preset paper`` that the published pair's screen varies (mintex/pinn/paper.py:
+"""The open choices of ``pinn --preset paper`` that the published pair's screen varies (neural/pinn/paper.py:
 tf_start, tf_delay, tf_lr, out_scale, in_scale, p_scale, value_weights, residual, loss, lr_steps)."""
 
 from __future__ import annotations
@@ -9,8 +9,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from mintex.options import OptionError  # noqa: E402
-from mintex.pinn.paper import (  # noqa: E402
+from mintex.neural.pinn.paper import (  # noqa: E402
     PaperConfig,
     PaperModel,
     ValueWeights,
@@ -19,8 +18,9 @@ from mintex.pinn.paper import (  # noqa: E402
     train_paper,
     training_terms,
 )
-from mintex.pinn.recipes import make_config  # noqa: E402
-from mintex.presets import paper_problem  # noqa: E402
+from mintex.neural.recipes import make_config  # noqa: E402
+from mintex.problem.presets import paper_problem  # noqa: E402
+from mintex.run.options import OptionError  # noqa: E402
 
 SMALL = {"state_width": 16, "costate_width": 16, "costate_depth": 2, "n_points": 32, "checkpoints": False}
 ALL_ON = {"tf_start": 1.25, "out_scale": "metres", "in_scale": "metres", "p_scale": 10.0}

@@ -1,5 +1,5 @@
 """benchmarks/paper_readings.py (the screen of the paper recipe's readings) and the options it varies
-(mintex/pinn/paper.py, losses.Annealer)."""
+(mintex/neural/pinn/paper.py, losses.Annealer)."""
 
 from __future__ import annotations
 
@@ -15,13 +15,13 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from benchmarks import paper_readings as pr  # noqa: E402
-from mintex import solvers  # noqa: E402
-from mintex.options import OptionError  # noqa: E402
-from mintex.pinn.losses import Annealer  # noqa: E402
-from mintex.pinn.paper import PaperModel, annealed_terms, paper_terms, reference_term  # noqa: E402
-from mintex.pinn.recipes import make_config, train  # noqa: E402
-from mintex.presets import paper_problem  # noqa: E402
-from mintex.variants import parse_solver_options  # noqa: E402
+from mintex.neural.pinn.losses import Annealer  # noqa: E402
+from mintex.neural.pinn.paper import PaperModel, annealed_terms, paper_terms, reference_term  # noqa: E402
+from mintex.neural.recipes import make_config, train  # noqa: E402
+from mintex.problem.presets import paper_problem  # noqa: E402
+from mintex.run import solvers  # noqa: E402
+from mintex.run.options import OptionError  # noqa: E402
+from mintex.run.variants import parse_solver_options  # noqa: E402
 
 PINN = solvers.get("pinn")
 

@@ -1,4 +1,4 @@
-"""Tests of the per-pair PINN ``pinn`` (mintex/pinn/{networks,losses,common,fast,paper,recipes,solver}.py)."""
+"""Tests of the per-pair PINN ``pinn`` (mintex/neural/per_pair.py, recipes.py and pinn/)."""
 
 from __future__ import annotations
 
@@ -12,15 +12,15 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from mintex import solvers  # noqa: E402
-from mintex.evaluate import evaluate  # noqa: E402
-from mintex.pinn.common import ExactBCModel  # noqa: E402
-from mintex.pinn.losses import Annealer, paper_weights, pmp_terms  # noqa: E402
-from mintex.pinn.networks import default_device, mlp, mlp_tangent  # noqa: E402
-from mintex.pinn.recipes import make_config, train  # noqa: E402
-from mintex.presets import paper_problem  # noqa: E402
-from mintex.problem import Field, Problem  # noqa: E402
-from mintex.trajectory import Trajectory  # noqa: E402
+from mintex.neural.pinn.common import ExactBCModel  # noqa: E402
+from mintex.neural.pinn.losses import Annealer, paper_weights, pmp_terms  # noqa: E402
+from mintex.neural.pinn.networks import default_device, mlp, mlp_tangent  # noqa: E402
+from mintex.neural.recipes import make_config, train  # noqa: E402
+from mintex.physics.evaluate import evaluate  # noqa: E402
+from mintex.problem.presets import paper_problem  # noqa: E402
+from mintex.problem.spec import Field, Problem  # noqa: E402
+from mintex.problem.trajectory import Trajectory  # noqa: E402
+from mintex.run import solvers  # noqa: E402
 from tests.known_problems import PEAK  # noqa: E402
 
 LAM, BASE, V = 0.5, 2.0, 10.0
@@ -156,7 +156,7 @@ def test_cli_smoke_prints_the_standard_json(tmp_path):
 
 
 def _one_peak_problem(time_varying=False) -> Problem:
-    from mintex.problem import RBF
+    from mintex.problem.spec import RBF
 
     peak = RBF(1.5, (0.5, 1.0), ((0.3, 0.0), (0.0, 0.3)))
     kind = "time_varying" if time_varying else "static"
@@ -202,7 +202,7 @@ def test_fast_pinn_on_one_peak_reaches_the_shooting_extremal():
 
 
 def test_paper_tangent_terms_equal_the_autograd_ones():
-    from mintex.pinn.paper import PaperConfig, PaperModel, paper_terms
+    from mintex.neural.pinn.paper import PaperConfig, PaperModel, paper_terms
 
     for field in ("paper-static", "paper-time-varying"):
         prob = paper_problem(field)
@@ -234,8 +234,8 @@ def test_a_reseeded_network_answers_as_one_built_with_that_seed(name, key, small
 
 
 def test_keep_best_returns_the_cheapest_feasible_replay_and_never_an_untrained_fit():
-    from mintex.pinn.recipes import keep_best
-    from mintex.trajectory import Checkpoint
+    from mintex.neural.recipes import keep_best
+    from mintex.problem.trajectory import Checkpoint
 
     prob = Problem(((-15.0, 15.0), (-15.0, 15.0)), 10.0, 0.5, Field("static", (), 2.0, 5.0),
                    (-10.0, -10.0), (10.0, 8.0))
@@ -268,8 +268,8 @@ def test_keep_best_returns_the_cheapest_feasible_replay_and_never_an_untrained_f
 
 
 def test_fast_pinn_refines_the_next_candidates_while_no_answer_is_feasible(monkeypatch):
-    from mintex.evaluate import replay_check
-    from mintex.pinn import keep
+    from mintex.neural.pinn import keep
+    from mintex.physics.evaluate import replay_check
 
     def only_fallbacks(problem, traj):  # every answer infeasible until the second fallback's
         ev = replay_check(problem, traj)
@@ -277,7 +277,7 @@ def test_fast_pinn_refines_the_next_candidates_while_no_answer_is_feasible(monke
         return ev
 
     monkeypatch.setattr(keep, "replay_check", only_fallbacks)
-    from mintex.pinn import fast
+    from mintex.neural.pinn import fast
 
     real = fast.trajectory_of
 

@@ -6,10 +6,10 @@ options."""
 import numpy as np
 import pytest
 
-from mintex import solvers
-from mintex.evaluate import score
-from mintex.options import OptionError
-from mintex.problem import RBF, Field, Problem
+from mintex.physics.evaluate import score
+from mintex.problem.spec import RBF, Field, Problem
+from mintex.run import solvers
+from mintex.run.options import OptionError
 from tests.known_problems import UNIFORM, WS
 
 # One peak beside the start-goal line: one cheapest detour (the side away from the peak).

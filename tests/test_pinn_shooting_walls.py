@@ -5,11 +5,11 @@ interior polish reaches; ``wall_arcs=false`` gives the guess back."""
 import numpy as np
 import pytest
 
-from mintex import solvers
-from mintex.evaluate import score
-from mintex.pmp import analytic_costate
-from mintex.problem import Problem
-from mintex.trajectory import Trajectory
+from mintex.physics.evaluate import score
+from mintex.physics.pmp import analytic_costate
+from mintex.problem.spec import Problem
+from mintex.problem.trajectory import Trajectory
+from mintex.run import solvers
 from tests.test_shooting_walls import LAM, RIDGE, TOP, WS, V, exact_cost
 
 START, GOAL = (-8.0, 2.0), (8.0, 2.0)

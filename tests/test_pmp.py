@@ -9,9 +9,10 @@ import pytest
 import torch
 from scipy.integrate import quad
 
-from mintex import pmp, threat
-from mintex.presets import paper_problem
-from mintex.problem import RBF, Field, Problem
+from mintex.physics import pmp
+from mintex.problem import threat
+from mintex.problem.presets import paper_problem
+from mintex.problem.spec import RBF, Field, Problem
 
 WS = ((-15.0, 15.0), (-15.0, 15.0))
 PEAK = Problem(WS, 10.0, 0.5, Field("static", (RBF(1.0, (1.0, -2.0), ((0.3, 0.1), (0.1, 0.2))),), 1.0, 5.0),

@@ -1,4 +1,4 @@
-"""`ponn` (Pontryagin neural network, baselines/ponn.py): the exact Jacobian, known answers, the
+"""`ponn` (Pontryagin neural network, mintex/neural/ponn.py): the exact Jacobian, known answers, the
 unconstrained mode and the options contract."""
 
 import dataclasses
@@ -6,18 +6,19 @@ import dataclasses
 import numpy as np
 import pytest
 
-from mintex import solvers, threat
-from mintex.evaluate import score, wall_clearance
-from mintex.options import OptionError
-from mintex.presets import paper_problem
-from mintex.problem import RBF, Field, Problem
+from mintex.physics.evaluate import score, wall_clearance
+from mintex.problem import threat
+from mintex.problem.presets import paper_problem
+from mintex.problem.spec import RBF, Field, Problem
+from mintex.run import solvers
+from mintex.run.options import OptionError
 from tests.known_problems import PEAK, UNIFORM
 
 
 @pytest.fixture(scope="module")
 def Ponn():
     """The solver class (registered by discovery as ``ponn``)."""
-    from mintex.baselines.ponn import PonnSolver
+    from mintex.neural.ponn import PonnSolver
 
     assert solvers.get("ponn") is PonnSolver
     return PonnSolver
@@ -36,7 +37,7 @@ def hamiltonian(problem, traj):
 
 @pytest.mark.parametrize("field", ["paper-static", "paper-time-varying"])
 def test_threat_derivatives_and_jacobian_match_finite_differences(field):
-    from mintex.baselines import _ponn_core as core
+    from mintex.neural import ponn_core as core
 
     pr = paper_problem(field)
     rng = np.random.default_rng(0)

@@ -9,9 +9,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mintex.loader import loads_problem
-from mintex.presets import field_preset, paper_field, paper_problem, random_field
-from mintex.problem import Problem, ProblemError
+from mintex.problem.loader import loads_problem
+from mintex.problem.presets import field_preset, paper_field, paper_problem, random_field
+from mintex.problem.spec import Problem, ProblemError
 
 EXAMPLE = {
     "workspace": [[-15, 15], [-15, 15]],
@@ -43,7 +43,7 @@ def test_base_and_scale_default_to_1_and_5():
 
 
 def test_paper_presets_match_the_shipped_field():
-    raw = json.load(open("mintex/data/paper_field.json"))
+    raw = json.load(open("mintex/problem/data/paper_field.json"))
     f = paper_field()
     assert len(f.rbf) == 11 and f.kind == "static"
     assert f.rbf[0].Lambda[0][0] == pytest.approx(1 / raw["peaks"][0]["sigma"][0] ** 2)

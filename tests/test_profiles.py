@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from mintex import profiles
+from mintex.report import profiles
 
 
 def row(trial, solver, cpu, delta, feasible=True, status="ok", repeat=0):
@@ -76,7 +76,7 @@ def test_profile_kind_is_checked():
 
 
 def test_seed_table_counts_failures_per_pair_and_repeat():
-    from mintex.tables import seed_table
+    from mintex.report.tables import seed_table
 
     rows = [row(0, "a", 1.0, 0.0, repeat=0), row(0, "a", 3.0, 0.2, repeat=1),  # pair 0: both seeds solve
             row(1, "a", 2.0, 0.1, repeat=0), row(1, "a", 2.0, math.nan, status="timeout", repeat=1),  # one

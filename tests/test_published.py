@@ -22,11 +22,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mintex import threat
-from mintex.evaluate import evaluate
-from mintex.loader import loads_problem
-from mintex.residuals import desired_hamiltonian, hamiltonian, residual_terms
-from mintex.trajectory import Trajectory
+from mintex.physics.evaluate import evaluate
+from mintex.physics.residuals import desired_hamiltonian, hamiltonian, residual_terms
+from mintex.problem import threat
+from mintex.problem.loader import loads_problem
+from mintex.problem.trajectory import Trajectory
 
 CSV = Path(__file__).parent / "data" / "published" / "00-57-40-dynamic.csv"
 PAIR = {"workspace": [[-15, 15], [-15, 15]], "speed": 10.0, "lam": 0.0, "field": "paper-time-varying",

@@ -1,5 +1,5 @@
 """`reference`: fast-marching seed + collocation polish; agrees with `collocation` on known answers;
-its lower bound (mintex.lower_bound) stays below known and found costs."""
+its lower bound (mintex.physics.lower_bound) stays below known and found costs."""
 
 import json
 import subprocess
@@ -8,11 +8,12 @@ import sys
 import numpy as np
 import pytest
 
-from mintex import eikonal, solvers
-from mintex.evaluate import score
-from mintex.lower_bound import bound_from, hessian_bound, interpolant, lower_bound, triangle_rates
-from mintex.presets import paper_problem
-from mintex.problem import RBF, Field, Problem
+from mintex.physics import eikonal
+from mintex.physics.evaluate import score
+from mintex.physics.lower_bound import bound_from, hessian_bound, interpolant, lower_bound, triangle_rates
+from mintex.problem.presets import paper_problem
+from mintex.problem.spec import RBF, Field, Problem
+from mintex.run import solvers
 
 pytest.importorskip("casadi")
 pytest.importorskip("skfmm")
@@ -27,7 +28,7 @@ def reference(problem, **options):
 
 
 def test_eikonal_travel_time_is_exact_on_a_uniform_field():
-    from mintex.eikonal import seed_path
+    from mintex.physics.eikonal import seed_path
 
     path, cost = seed_path(UNIFORM, 201)
     exact = (UNIFORM.lam + 1.0) * UNIFORM.distance / UNIFORM.speed
@@ -100,7 +101,7 @@ def test_hessian_slack_is_needed_where_c_dips_between_grid_nodes():
 
 
 def test_hessian_bound_holds_on_a_random_anisotropic_field():
-    from mintex.presets import random_field
+    from mintex.problem.presets import random_field
 
     field = random_field(5)
     rng = np.random.default_rng(0)

@@ -8,9 +8,9 @@ import sys
 import numpy as np
 import pytest
 
-from mintex import solvers
-from mintex.evaluate import score
-from mintex.problem import RBF, Field, Problem
+from mintex.physics.evaluate import score
+from mintex.problem.spec import RBF, Field, Problem
+from mintex.run import solvers
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 WS = ((-15.0, 15.0), (-15.0, 15.0))
@@ -116,7 +116,7 @@ def test_invalid_input_exits_2_with_one_line(tmp_path, args, message):
 
 
 def test_run_turns_an_exception_into_a_failed_output():
-    from mintex.solvers import Solver
+    from mintex.run.solvers import Solver
 
     class Raises(Solver):
         name = "raises"
@@ -156,7 +156,7 @@ def test_solver_metadata_is_class_attributes_not_name_lists():
         solvers._REGISTRY.pop("mine-test-baseline")
 
 
-BUILTIN = [e.name for e in solvers.entries() if e.module.startswith(("mintex.baselines.", "mintex.pinn."))]
+BUILTIN = [e.name for e in solvers.entries() if e.module.startswith(("baselines.", "mintex.neural.pinn."))]
 
 
 @pytest.mark.parametrize("name", BUILTIN)
@@ -165,7 +165,7 @@ def test_every_builtin_solver_refuses_a_bad_option_from_both_clis(tmp_path, caps
     """The options contract: an unknown key or a mistyped value exits 2 with one line naming the
     option, from mintex.solve and mintex.compare, before anything is built or written."""
     from mintex import compare, solve
-    from mintex.cli import run_main
+    from mintex.run.cli import run_main
 
     cls = solvers.get(name)
     known = list(getattr(cls.check_options(None, {}), "__dataclass_fields__", {}) or ["no_such_option"])

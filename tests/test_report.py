@@ -19,9 +19,10 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from mintex import report, tables  # noqa: E402
-from mintex.cli import run_main  # noqa: E402
-from mintex.presets import paper_results  # noqa: E402
+from mintex.problem.presets import paper_results  # noqa: E402
+from mintex.report import build as report  # noqa: E402
+from mintex.report import tables  # noqa: E402
+from mintex.run.cli import run_main  # noqa: E402
 
 SOLVERS = ["fake-line", "fake-arc", "fake-crash"]
 
@@ -118,7 +119,7 @@ def test_residual_table_matches_rows_and_paper(rep):
 
 
 def test_interior_table_covers_the_trials_whose_best_path_keeps_off_the_walls(run, tmp_path, monkeypatch):
-    from mintex.runstore import RunStore
+    from mintex.run.runstore import RunStore
 
     store = RunStore(run)
     rows = store.rows()
@@ -180,3 +181,43 @@ def test_invalid_run_folder_exits_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and all(e.startswith("mintex.report: error:") for e in err)
     assert not (ROOT / "reports" / "nope").exists() and not (ROOT / "reports" / "empty").exists()
+
+
+def test_index_opens_with_the_short_summary_and_captions_name_the_problem(rep):
+    out, rows = rep
+    index = (out / "index.md").read_text()
+    head, _, rest = index.partition("## Summary")
+    assert rest and "## Tables" in rest and rest.index("| solver |") < rest.index("## Tables")
+    table = [ln for ln in rest.split("## Tables")[0].splitlines() if ln.startswith("|")]
+    assert table[0].replace(" ", "") == "|solver|success|within0.001|CPUmedian(s)|δmedian|problem|"
+    assert len(table) == 2 + len(SOLVERS)
+    for s in SOLVERS:
+        mine = [r for r in rows if r["solver"] == s]
+        good = [r for r in mine if r["status"] == "ok" and r["feasible"]]
+        close = [r for r in good if r["delta"] <= 1e-3]
+        line = next(ln for ln in table if ln.startswith(f"| {s} "))
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        assert cells[1] == f"{len(good)}/{len(mine)}" and cells[2] == f"{len(close)}/{len(mine)}"
+        assert cells[5] == "box-constrained"  # the run's problem (the default)
+    # the 30-column comparison is linked, not printed
+    assert "| wall_median_s" not in index and "table_solvers.csv" in index
+    captions = [ln for ln in index.splitlines() if ln.startswith("**fig_")]
+    assert captions and all("(box-constrained)" in c for c in captions)
+
+
+def test_log_axes_label_no_minor_ticks():
+    from matplotlib.ticker import NullFormatter
+
+    from mintex.report.figures import plt, tidy_log_axes
+
+    fig, ax = plt.subplots()
+    ax.plot([0.3, 0.9], [1e-3, 5e-3])  # less than a decade on each axis: matplotlib labels minor ticks
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    tidy_log_axes(fig)
+    fig.canvas.draw()
+    for axis in (ax.xaxis, ax.yaxis):
+        assert isinstance(axis.get_minor_formatter(), NullFormatter)
+        labels = [t.get_text() for t in axis.get_majorticklabels() if t.get_text()]
+        assert 1 <= len(labels) <= 8
+    plt.close(fig)

@@ -8,9 +8,9 @@ import sys
 import numpy as np
 import pytest
 
-from mintex.evaluate import score
-from mintex.presets import paper_problem
-from mintex.problem import RBF, Field, Problem
+from mintex.physics.evaluate import score
+from mintex.problem.presets import paper_problem
+from mintex.problem.spec import RBF, Field, Problem
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 WS = ((-8.0, 8.0), (-8.0, 8.0))
@@ -23,7 +23,7 @@ GEKKO_FAST = {"guesses": 2, "nodes": 81}
 
 
 def solver(name, problem, **options):
-    from mintex import solvers
+    from mintex.run import solvers
 
     return solvers.get(name)(problem, None, options)
 
@@ -76,8 +76,8 @@ def test_both_shooting_solvers_agree_on_the_symmetric_detour_cost(peak_results):
     assert abs(costs[0] - costs[1]) <= 1e-4 * costs[0]
     # and the detour beats going straight over the peak
     straight = Problem(WS, 10.0, 0.0, PEAK.field, PEAK.start, PEAK.goal)
-    from mintex.evaluate import trajectory_cost
-    from mintex.trajectory import Trajectory
+    from mintex.physics.evaluate import trajectory_cost
+    from mintex.problem.trajectory import Trajectory
 
     t = np.linspace(0, PEAK.distance / PEAK.speed, 401)
     line = Trajectory(t, np.column_stack([-4 + PEAK.speed * t, 0 * t]), 0 * t)

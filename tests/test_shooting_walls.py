@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from mintex import solvers
-from mintex.evaluate import score
-from mintex.problem import RBF, Field, Problem
+from mintex.physics.evaluate import score
+from mintex.problem.spec import RBF, Field, Problem
+from mintex.run import solvers
 
 WS = ((-10.0, 10.0), (-5.0, 5.0))
 TOP = WS[1][1]

@@ -1,4 +1,4 @@
-"""Success at every tolerance (mintex.success) on hand-made rows, and its figure and table in the report."""
+"""Success at every tolerance (mintex.report.success) on hand-made rows, and its figure and table in the report."""
 
 from __future__ import annotations
 
@@ -9,8 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mintex import report, success
-from mintex.residuals import LOSS_NAMES
+from mintex.physics.residuals import LOSS_NAMES
+from mintex.report import build as report
+from mintex.report import success
 
 FIELD = {"kind": "static", "base": 1.0, "scale": 5.0,
          "rbf": [{"a0": 0.4, "center": [0.0, 0.0], "Lambda": [[0.5, 0.0], [0.0, 0.5]]}]}

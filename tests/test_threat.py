@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from mintex import threat
-from mintex.presets import field_preset
+from mintex.problem import threat
+from mintex.problem.presets import field_preset
 
 FIELDS = ["paper-static", "paper-time-varying", "random:7", "random-tv:7"]
 rng = np.random.default_rng(0)

@@ -1,5 +1,5 @@
-"""Accuracy against time: checkpoint scoring (mintex.evaluate.score_checkpoints), the checkpoints of the
-PINN and of collocation, and the work-precision curves and time-to-delta table (mintex.work_precision)."""
+"""Accuracy against time: checkpoint scoring (mintex.physics.evaluate.score_checkpoints), the checkpoints of the
+PINN and of collocation, and the work-precision curves and time-to-delta table (mintex.report.work_precision)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ import pickle
 import numpy as np
 import pytest
 
-from mintex import solvers, work_precision
-from mintex.evaluate import evaluate, score_checkpoints
-from mintex.trajectory import Checkpoint, CheckpointRecorder, SolverOutput, Trajectory
+from mintex.physics.evaluate import evaluate, score_checkpoints
+from mintex.problem.trajectory import Checkpoint, CheckpointRecorder, SolverOutput, Trajectory
+from mintex.report import work_precision
+from mintex.run import solvers
 from tests.known_problems import PEAK, UNIFORM
 
 KEYS = ("cost", "flown_cost", "terminal_miss", "feasible")
@@ -41,7 +42,7 @@ def test_score_checkpoints_is_evaluate_on_each_answer_and_the_final_one_last():
     failed = SolverOutput("failed", "", b, info={"cpu_s": 2.0})
     assert [g["feasible"] for g in score_checkpoints(UNIFORM, failed)] == [False]  # scored as a final answer
     assert score_checkpoints(UNIFORM, SolverOutput.failed("none")) == []
-    back = pickle.loads(pickle.dumps(out))  # how a worker process returns it (mintex.isolation)
+    back = pickle.loads(pickle.dumps(out))  # how a worker process returns it (mintex.run.isolation)
     assert back.checkpoints[0].label == "early" and np.array_equal(back.checkpoints[0].trajectory.x, a.x)
     assert SolverOutput("ok").checkpoints == []
 
@@ -178,7 +179,7 @@ def test_collocation_sweep_records_coarse_meshes_and_keeps_the_answer():
     assert all(c.trajectory is not swept.trajectory for c in swept.checkpoints)  # the answer comes last, once
     scored = score_checkpoints(PEAK, swept)
     assert scored[-1]["label"] == "final" and scored[-1]["cost"] == evaluate(PEAK, swept.trajectory).cost
-    from mintex.options import OptionError
+    from mintex.run.options import OptionError
     with pytest.raises(OptionError, match="sweep"):
         solvers.get("collocation").check_options(None, {"N": 30, "sweep": [40]})
 
@@ -192,7 +193,7 @@ def test_report_adds_the_time_to_delta_table_when_the_run_has_checkpoints(tmp_pa
 
     import pandas as pd
 
-    from mintex import report
+    from mintex.report import build as report
 
     root = Path(__file__).resolve().parents[1]
     run = tmp_path / "run"

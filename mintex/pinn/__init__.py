@@ -1,1 +1,0 @@
-"""PINN solvers (the method of the seed paper)."""

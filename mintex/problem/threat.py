@@ -1,0 +1,234 @@
+"""The threat field formula, written once for numpy, torch and CasADi.
+
+c(x, t)   = base + scale * sum_i w_i(t) * g_i(x)
+g_i(x)    = exp(-1/2 (x - a_i)^T Lambda_i (x - a_i))
+w_i(t)    = a0_i                                  (static)
+          = (a0_i / 2) * (1.5 + cos(a0_i t))      (time-varying)
+
+Each function takes the two coordinates separately (``x1``, ``x2``: numpy arrays,
+torch tensors or CasADi SX/MX expressions, broadcastable with each other and with
+``t``) and dispatches ``exp``/``sin``/``cos`` to the matching backend, so the three
+backends evaluate literally the same expression (:func:`_peak`) and cannot drift
+apart.  Torch inputs evaluate every peak at once on a trailing peak axis; numpy,
+CasADi and Gekko inputs loop over the peaks.  :func:`derivatives` gives c, its
+gradient and dc/dt in one pass; :func:`second_derivatives` (numpy) adds the Hessian and the
+time derivatives of the gradient.  A gridded field (``field.grid``, :mod:`mintex.problem.gridfield`) is
+base + scale * its spline, on numpy, torch and CasADi MX inputs alike (no Gekko form).
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+from typing import Any, Protocol
+
+import numpy as np
+
+
+class Field(Protocol):
+    """What this module reads of a field (:class:`mintex.problem.spec.Field` is the one implementation): the
+    peaks' stacked parameters, the base and scale, and a gridded field's grid.  Declared here so that the
+    formula does not import the spec that uses it."""
+
+    kind: str
+    base: float
+    scale: float
+    grid: Any  # mintex.problem.gridfield.Grid or None
+
+    @property
+    def time_varying(self) -> bool: ...
+
+    @property
+    def arrays(self) -> dict[str, np.ndarray]: ...
+
+
+def _backend(*values):
+    """The math module (numpy, torch, casadi, or Gekko's functions) that matches the inputs."""
+    for v in values:
+        mod = type(v).__module__
+        if mod.startswith("casadi"):
+            return importlib.import_module("casadi")
+        if mod.startswith("torch"):
+            return importlib.import_module("torch")
+        if mod.startswith("gekko"):
+            return _gekko_math()
+    return np
+
+
+def _gekko_math():
+    """exp/sin/cos of Gekko expressions (GEKKO's own functions; they do not use the model)."""
+    from types import SimpleNamespace
+
+    from gekko import GEKKO
+
+    return SimpleNamespace(exp=lambda x: GEKKO.exp(None, x), sin=lambda x: GEKKO.sin(None, x),
+                           cos=lambda x: GEKKO.cos(None, x))
+
+
+def _peak(field: Field, xp, a0, cx, cy, l11, l12, l22, x1, x2, t):
+    """One peak's (scale * w(t), scale * dw/dt, g, d1, d2): the formula, written once.
+
+    The peak parameters are numbers (one peak) or tensors over a trailing peak axis
+    (all peaks at once, with x1, x2, t given that axis)."""
+    d1 = x1 - cx
+    d2 = x2 - cy
+    g = xp.exp(-0.5 * (l11 * d1 * d1 + 2.0 * l12 * d1 * d2 + l22 * d2 * d2))
+    if field.time_varying:
+        w = field.scale * 0.5 * a0 * (1.5 + xp.cos(a0 * t))
+        dw = -field.scale * 0.5 * a0 * a0 * xp.sin(a0 * t)
+    else:
+        w, dw = field.scale * a0, 0.0
+    return w, dw, g, d1, d2
+
+
+def _terms(field: Field, x1, x2, t):
+    """Yield (scale * w_i(t), scale * dw_i/dt, g_i, d1, d2, Lambda_i) per peak."""
+    xp = _backend(x1, x2, t)
+    for r in field.rbf:
+        (l11, l12), (_, l22) = r.Lambda
+        yield (*_peak(field, xp, r.a0, r.center[0], r.center[1], l11, l12, l22, x1, x2, t), (l11, l12, l22))
+
+
+@functools.lru_cache(maxsize=64)
+def _peak_tensors(field: Field, dtype, device):
+    """(a0, cx, cy, l11, l12, l22), each a (K,) tensor."""
+    import torch
+
+    rows = [(r.a0, r.center[0], r.center[1], r.Lambda[0][0], r.Lambda[0][1], r.Lambda[1][1]) for r in field.rbf]
+    return tuple(torch.tensor(col, dtype=dtype, device=device) for col in zip(*rows))
+
+
+def _stacked(field: Field, x1, x2, t):
+    """Torch inputs: every peak at once on a trailing peak axis (a few large operations instead of
+    a dozen small ones per peak, which dominated the PINN's training time).  Returns
+    (w, dw, g, d1, d2, (l11, l12, l22)) with the peak axis last."""
+    import torch
+
+    x1, x2 = torch.as_tensor(x1), torch.as_tensor(x2)
+    like = x1 if x1.is_floating_point() else x2
+    a0, cx, cy, l11, l12, l22 = _peak_tensors(field, like.dtype, like.device)
+    if torch.is_tensor(t):
+        t = t[..., None]
+    return (*_peak(field, torch, a0, cx, cy, l11, l12, l22, x1[..., None], x2[..., None], t), (l11, l12, l22))
+
+
+def _torch_input(field: Field, *values) -> bool:
+    return field.grid is None and bool(field.rbf) and getattr(_backend(*values), "__name__", "") == "torch"
+
+
+def _sum_value(field: Field, w, g):
+    return (w * g).sum(-1) + field.base
+
+
+def _sum_gradient(w, g, d1, d2, lam):
+    l11, l12, l22 = lam
+    wg = w * g
+    return -(wg * (l11 * d1 + l12 * d2)).sum(-1), -(wg * (l12 * d1 + l22 * d2)).sum(-1)
+
+
+def _grid_part(field: Field, x1, x2, t, order):
+    """base (order 0) + scale * the spline's derivative of ``order`` for a gridded field."""
+    return _grid_parts(field, x1, x2, t, (order,))[0]
+
+
+def _grid_parts(field: Field, x1, x2, t, orders):
+    """:func:`_grid_part` for each of ``orders``, numpy and torch ones in one spline evaluation."""
+    sp = field.grid.spline
+    name = getattr(_backend(x1, x2, t), "__name__", "")
+    if name not in ("numpy", "torch", "casadi"):
+        raise TypeError("gridded fields have no Gekko form")
+    s = [sp.casadi(x1, x2, t, o) for o in orders] if name == "casadi" else sp.evaluate_many(x1, x2, t, orders)
+    return [field.scale * si + (field.base if not any(o) else 0.0) for si, o in zip(s, orders)]
+
+
+def value(field: Field, x1, x2, t=0.0):
+    """c(x, t)."""
+    if field.grid is not None:
+        return _grid_part(field, x1, x2, t, (0, 0, 0))
+    if _torch_input(field, x1, x2, t):
+        w, _, g, *_ = _stacked(field, x1, x2, t)
+        return _sum_value(field, w, g)
+    total = 0.0 * x1 + field.base
+    for w, _, g, *_ in _terms(field, x1, x2, t):
+        total = total + w * g
+    return total
+
+
+def gradient(field: Field, x1, x2, t=0.0):
+    """(dc/dx1, dc/dx2) at (x, t)."""
+    if field.grid is not None:
+        return tuple(_grid_parts(field, x1, x2, t, ((1, 0, 0), (0, 1, 0))))
+    if _torch_input(field, x1, x2, t):
+        w, _, g, d1, d2, lam = _stacked(field, x1, x2, t)
+        return _sum_gradient(w, g, d1, d2, lam)
+    g1 = 0.0 * x1
+    g2 = 0.0 * x2
+    for w, _, g, d1, d2, (l11, l12, l22) in _terms(field, x1, x2, t):
+        g1 = g1 - w * g * (l11 * d1 + l12 * d2)
+        g2 = g2 - w * g * (l12 * d1 + l22 * d2)
+    return g1, g2
+
+
+def time_derivative(field: Field, x1, x2, t=0.0):
+    """dc/dt at (x, t); identically zero for static fields."""
+    if field.grid is not None:
+        return _grid_part(field, x1, x2, t, (0, 0, 1))
+    total = 0.0 * x1 + 0.0 * x2
+    if not field.time_varying:
+        return total
+    if _torch_input(field, x1, x2, t):
+        _, dw, g, *_ = _stacked(field, x1, x2, t)
+        return total + (dw * g).sum(-1)
+    for _, dw, g, *_ in _terms(field, x1, x2, t):
+        total = total + dw * g
+    return total
+
+
+def derivatives(field: Field, x1, x2, t=0.0):
+    """(c, dc/dx1, dc/dx2, dc/dt) in one pass over the peaks (the PINN losses need all four)."""
+    if field.grid is not None:
+        return tuple(_grid_parts(field, x1, x2, t, ((0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1))))
+    if not _torch_input(field, x1, x2, t):
+        return (value(field, x1, x2, t), *gradient(field, x1, x2, t), time_derivative(field, x1, x2, t))
+    w, dw, g, d1, d2, lam = _stacked(field, x1, x2, t)
+    c = _sum_value(field, w, g)
+    ct = (dw * g).sum(-1) if field.time_varying else 0.0 * c
+    return (c, *_sum_gradient(w, g, d1, d2, lam), ct)
+
+
+def second_derivatives(field: Field, x1, x2, t=0.0):
+    """Numpy only, per point (x1, x2 arrays (N,); t an array (N,) or a scalar): c, its gradient
+    (c1, c2), its Hessian (c11, c12, c22), ct, (ct1, ct2) and ctt, all peaks at once (the Jacobians of
+    the PMP residuals need the Hessian; the formula is :func:`_peak`'s, differentiated by hand and
+    tested against :func:`gradient` and finite differences; a gridded field's from its spline)."""
+    if field.grid is not None:
+        orders = ((0, 0, 0), (1, 0, 0), (0, 1, 0), (2, 0, 0), (1, 1, 0), (0, 2, 0), (0, 0, 1), (1, 0, 1),
+                  (0, 1, 1), (0, 0, 2))
+        d = dict(zip(orders, _grid_parts(field, x1, x2, t, orders)))
+        return (d[0, 0, 0], (d[1, 0, 0], d[0, 1, 0]), (d[2, 0, 0], d[1, 1, 0], d[0, 2, 0]), d[0, 0, 1],
+                (d[1, 0, 1], d[0, 1, 1]), d[0, 0, 2])
+    arr = field.arrays
+    a0, ctr, lam = arr["a0"], arr["center"], arr["Lambda"]
+    d1, d2 = x1[:, None] - ctr[:, 0], x2[:, None] - ctr[:, 1]  # (N, K)
+    l11, l12, l22 = lam[:, 0, 0], lam[:, 0, 1], lam[:, 1, 1]
+    q1, q2 = l11 * d1 + l12 * d2, l12 * d1 + l22 * d2  # L d
+    g = np.exp(-0.5 * (d1 * q1 + d2 * q2))
+    if field.time_varying:
+        tt = np.broadcast_to(np.asarray(t, float), x1.shape)[:, None]
+        cos, sin = np.cos(a0 * tt), np.sin(a0 * tt)
+        w = field.scale * 0.5 * a0 * (1.5 + cos)
+        dw, ddw = -field.scale * 0.5 * a0 ** 2 * sin, -field.scale * 0.5 * a0 ** 3 * cos
+    else:
+        w, dw, ddw = field.scale * a0, 0.0 * a0, 0.0 * a0
+    wg, dg = w * g, dw * g
+    c = field.base + wg.sum(-1)
+    grad = (-(wg * q1).sum(-1), -(wg * q2).sum(-1))
+    hess = ((wg * (q1 * q1 - l11)).sum(-1), (wg * (q1 * q2 - l12)).sum(-1), (wg * (q2 * q2 - l22)).sum(-1))
+    return c, grad, hess, dg.sum(-1), (-(dg * q1).sum(-1), -(dg * q2).sum(-1)), (ddw * g).sum(-1)
+
+
+def grid(field: Field, workspace, n: int = 200, t: float = 0.0):
+    """Sample c on an n x n grid of the workspace: (X1, X2, C), each (n, n), indexed [j, i] = (x2, x1)."""
+    (a, b), (c, d) = workspace
+    X1, X2 = np.meshgrid(np.linspace(a, b, n), np.linspace(c, d, n))
+    return X1, X2, value(field, X1, X2, t)
