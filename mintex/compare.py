@@ -30,6 +30,7 @@ from mintex.run import executors
 from mintex.run import solvers as registry
 from mintex.run.cli import ArgumentParser, UsageError, run_main
 from mintex.run.progress import Progress, print_summary
+from mintex.run.provenance import code_changes, code_identity, new_session
 from mintex.run.rows import add_deltas, clean
 from mintex.run.runstore import CHECKPOINTS_FIELD, RunFolderBusy, RunLock, RunStore
 from mintex.run.variants import select_solvers, solver_config, variant
@@ -38,8 +39,9 @@ PRESETS = ("fast", "paper", "smoke")
 DEFAULT_TIMEOUT = 120.0  # seconds per solve; the paper's Gekko runs took 10-600 s on an M1
 # Run-identity keys: --resume refuses a run folder whose stored values differ.
 IDENTITY_KEYS = ("problem", "seed", "min_separation", "goal", "solvers", "solver_presets", "options",
-                 "timeout", "paper_baselines", "repeats", "seeding")
-IDENTITY_DEFAULTS = {"repeats": 1, "seeding": {}}  # the value of a key a stored config.json lacks
+                 "timeout", "build_timeout", "paper_baselines", "repeats", "seeding")
+# the value of a key a stored config.json lacks
+IDENTITY_DEFAULTS = {"repeats": 1, "seeding": {}, "build_timeout": None}
 
 
 # ---------------------------------------------------------------------------------------
@@ -88,7 +90,10 @@ def build_parser() -> ArgumentParser:
     ap.add_argument("--dask", metavar="ADDRESS",
                     help="run on a Dask distributed scheduler (host:port), or local:N for a LocalCluster")
     ap.add_argument("--out", help="run folder (default runs/<field>-<preset>)")
-    ap.add_argument("--resume", action="store_true", help="continue the run in --out (only missing solves)")
+    ap.add_argument("--resume", action="store_true", help="continue the run in --out (only missing solves); "
+                    "refused when the code differs from the run's (mintex.run.provenance)")
+    ap.add_argument("--resume-any-code", action="store_true",
+                    help="with --resume: continue under other code too (each row records its session's code)")
     bar = ap.add_mutually_exclusive_group()
     bar.add_argument("--progress", dest="progress", action="store_const", const=True, default=None,
                      help="draw the progress bar even when stderr is not a terminal")
@@ -149,8 +154,9 @@ def check_numbers(args) -> None:
         check_dask(args.dask)
 
 
-def check_resume(store: RunStore, config: dict, resume: bool) -> None:
-    """UsageError unless ``--out`` is new, or holds a run that ``--resume`` may continue."""
+def check_resume(store: RunStore, config: dict, resume: bool, any_code: bool = False) -> None:
+    """UsageError unless ``--out`` is new, or holds a run that ``--resume`` may continue: the same identity
+    (IDENTITY_KEYS), no fewer trials (a run's pairs never shrink) and the same code (or ``any_code``)."""
     out = store.path
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: exists and is not a folder")
@@ -167,6 +173,14 @@ def check_resume(store: RunStore, config: dict, resume: bool) -> None:
             if stored != clean(config[key]):
                 raise UsageError(f"--resume: {key} differs from the run stored in {out} "
                                  f"(stored {json.dumps(stored)[:80]})")
+        if config["trials"] < int(old.get("trials", 0)):
+            raise UsageError(f"--resume --trials {config['trials']}: the run in {out} has {old['trials']} trials "
+                             "and a run's pairs never shrink; ask for at least as many")
+        sessions = old.get("sessions") or []
+        changes = code_changes(sessions[-1]["code"] if sessions else None, config["code"])
+        if changes and not any_code:
+            raise UsageError(f"--resume: the code differs from the run's in {out}: {'; '.join(changes)} "
+                             "(pass --resume-any-code to continue with rows of both)")
     elif out.is_dir() and any(p.name in ("results.jsonl", "pending.jsonl") for p in out.iterdir()):
         raise UsageError(f"--out {out}: holds rows but no config.json; not a run folder")
 
@@ -202,10 +216,10 @@ def resolve(args) -> dict:
         "min_separation": min_sep, "goal": goal, "preset": args.preset, **solver_part,
         "timeout": args.timeout,
         "build_timeout": args.build_timeout, "workers": args.workers, "dask": args.dask,
-        "parallel": bool(args.workers > 1 or args.dask), "out": str(out),
+        "parallel": bool(args.workers > 1 or args.dask), "out": str(out), "code": code_identity(),
     }
     store = RunStore(out)
-    check_resume(store, config, args.resume)
+    check_resume(store, config, args.resume, args.resume_any_code)
     return {"config": config, "pairs": pairs, "problem": problem, "presets": presets, "store": store}
 
 
@@ -230,7 +244,7 @@ def _stop_on_sigterm():
     return lambda: signal.signal(signal.SIGTERM, old)
 
 
-def take_folder(r: dict, resume: bool) -> RunLock:
+def take_folder(r: dict, resume: bool, any_code: bool = False) -> RunLock:
     """The run folder's writer lock (mintex.run.runstore.RunLock), after every check and before anything is
     written; a folder another process writes is refused (UsageError: exit 2, naming its pid).  Under the
     lock the folder is checked again: it may have changed between resolve() and now."""
@@ -241,7 +255,7 @@ def take_folder(r: dict, resume: bool) -> RunLock:
     except OSError as exc:
         raise UsageError(f"--out {r['store'].path}: cannot take the run folder's lock ({exc})") from None
     try:
-        check_resume(r["store"], r["config"], resume)
+        check_resume(r["store"], r["config"], resume, any_code)
     except BaseException:
         lock.release()
         raise
@@ -251,7 +265,7 @@ def take_folder(r: dict, resume: bool) -> RunLock:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     r = resolve(args)
-    lock = take_folder(r, args.resume)
+    lock = take_folder(r, args.resume, args.resume_any_code)
     warning = grid_margin_warning(r["problem"])  # after every check: a refused run prints its one line only
     if warning:
         print(f"mintex.compare: {warning}", file=sys.stderr)
@@ -285,10 +299,14 @@ def write_run_files(store: RunStore, config: dict, pairs, problem, argv) -> tupl
                                      "handles": list(cls.handles), "presets": list(cls.presets),
                                      "solver": cls.name, "preset": config["solver_presets"][n],
                                      "options": config["options"][n], "repeats": config["solver_repeats"][n]})
-    if store.exists():
-        config["created"] = store.config().get("created")
-    config["created"] = config.get("created") or time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-    config["command"] = "python -m mintex.compare " + " ".join(sys.argv[1:] if argv is None else argv)
+    command = "python -m mintex.compare " + " ".join(sys.argv[1:] if argv is None else argv)
+    old = store.config() if store.exists() else {}
+    # the run's creation and command are its first session's; every session (resumes too) is recorded
+    config["created"] = old.get("created") or time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    config["command"] = old.get("command") or command
+    sessions = list(old.get("sessions") or [])
+    sessions.append(new_session(sessions, command, config.pop("code")))
+    config["sessions"] = sessions
     store.write_json("config.json", config)
     return environment, env_thread
 
@@ -309,6 +327,7 @@ def _run(args, r, argv) -> int:
     names = config["solvers"]
     expected = [(n, k) for n in names for k in range(config["solver_repeats"][n])]  # a trial's solves
     environment, env_thread = write_run_files(store, config, pairs, problem, argv)
+    session = config["sessions"][-1]["session"]  # each new row names the session (the code) that made it
     complete, pending = store.load(expected)
     spec = task_spec(store, config, pairs, problem, r["presets"])
 
@@ -336,7 +355,7 @@ def _run(args, r, argv) -> int:
     interrupted = True
     try:
         for res in results:
-            row = res["row"]
+            row = {**res["row"], "session": session}
             key = (row["trial"], row["solver"], row["repeat"])
             if res["trajectory"]:
                 store.save_trajectory(key[0], key[1], res["trajectory"], key[2])

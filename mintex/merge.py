@@ -4,7 +4,8 @@ times, on different machines, added later) are scored and reported together.
     python -m mintex.merge runs/A runs/B [...] --out runs/AB
 
 The sources must pose the same problem (``problem.json``, box constraint included) on the same
-endpoint pairs (``pairs.json``, compared on the trials they share).  The merged folder holds the
+endpoint pairs (``pairs.json``, compared on the trials they share), with rows scored by the same evaluator
+code (each session's ``scoring_hash``, :mod:`mintex.run.provenance`) and no row twice.  The merged folder holds the
 trials finished in every source, each with every source's rows; the per-trial deltas are computed
 again over all of them (:func:`mintex.run.rows.add_deltas`: the best of a trial is the best of every
 solver merged).  A solver label found in several sources is taken from the first that has it, and
@@ -29,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from mintex.run.cli import ArgumentParser, UsageError, run_main
+from mintex.run.provenance import scoring_of
 from mintex.run.rows import add_deltas, clean
 from mintex.run.runstore import RunStore
 from mintex.run.solvers import paper_baselines
@@ -104,6 +106,16 @@ def _check(sources: list[dict]) -> tuple[list[int], dict[str, dict]]:
         n = min(len(s["pairs"]), len(first["pairs"]))
         if not np.array_equal(s["pairs"][:n], first["pairs"][:n]):
             raise UsageError(f"{s['path']}/pairs.json: not the endpoint pairs of {first['path']}")
+    scoring = {s["path"]: scoring_of(s["config"]) for s in sources}
+    if len(set.union(*scoring.values())) > 1 or None in set.union(*scoring.values()):
+        unknown = [str(p) for p, h in scoring.items() if None in h]
+        raise UsageError("the runs' rows were scored by different evaluator code" if not unknown else
+                         f"{', '.join(unknown)}: no record of the evaluator code that scored the rows")
+    for s in sources:
+        keys = [(r["trial"], r["solver"], int(r.get("repeat") or 0)) for r in s["rows"]]
+        if len(keys) != len(set(keys)):
+            dup = next(k for k in keys if keys.count(k) > 1)
+            raise UsageError(f"{s['path']}/results.jsonl: the row {dup} appears more than once")
     trials = sorted(set.intersection(*(s["finished"] for s in sources)))
     if not trials:
         raise UsageError(f"{', '.join(str(s['path']) for s in sources)}: no trial is finished in every run")

@@ -211,3 +211,40 @@ if Checkpoint is not None:
         def solve(self, problem):
             cps = [Checkpoint(0.01, arc(problem, 0.6), "iter 1"), Checkpoint(0.02, arc(problem, 0.2), "iter 2")]
             return SolverOutput("ok", "line after two arcs", line(problem), iterations=3, checkpoints=cps)
+
+
+@register
+class FakeGrownBox(_Fake):
+    """``collocation`` solved in the box grown by 0.98 x the miss tolerance and handed in as an answer of the
+    true box-constrained problem: it is feasible (its excursion is within the tolerance) and cheaper than the
+    box's optimum where that rides a wall.  The evaluator must not let it set a trial's best."""
+
+    name = "fake-grown-box"
+
+    def solve(self, problem):
+        import dataclasses
+
+        from baselines.collocation import Collocation
+        from mintex.physics.evaluate import miss_tolerance
+        from mintex.problem.spec import grown
+
+        wider = dataclasses.replace(problem, workspace=grown(problem.workspace,
+                                                             0.98 * miss_tolerance(problem.workspace)))
+        out = Collocation(wider, "fast").solve(wider)
+        return SolverOutput(out.status, "collocation in a grown box", out.trajectory, out.iterations)
+
+
+@register
+class FakeCounted(_Fake):
+    """The straight line after 0.15 s, leaving one marker file per solve in $MINTEX_FAKE_MARKERS (named by the
+    pair's start), so a test can count how often each pair was solved."""
+
+    name = "fake-counted"
+
+    def solve(self, problem):
+        folder = os.environ.get("MINTEX_FAKE_MARKERS")
+        if folder:
+            name = f"{problem.start[0]:.9g}_{problem.start[1]:.9g}_{os.getpid()}_{time.time_ns()}"
+            open(os.path.join(folder, name), "w").close()
+        time.sleep(0.15)
+        return SolverOutput("ok", "straight line (counted)", line(problem), iterations=1)

@@ -4,16 +4,14 @@ import json
 import subprocess
 import sys
 
+import casadi  # noqa: E402,F401 - a declared dependency: missing fails
 import numpy as np
 import pytest
+import skfmm  # noqa: E402,F401 - a declared dependency: missing fails
 
 from mintex.physics.evaluate import recover_costates, score
 from mintex.problem.presets import paper_problem
 from mintex.run import solvers
-
-pytest.importorskip("casadi")
-pytest.importorskip("skfmm")
-
 from tests.known_problems import PEAK, ROOT, UNIFORM  # noqa: E402
 
 

@@ -456,7 +456,6 @@ def test_repeat_rows_seeds_and_deltas(repeat_run):
                                         for s in REPEAT_SOLVERS}
 
 
-@pytest.mark.skipif(not HAS_CHECKPOINTS, reason="mintex.problem.trajectory has no Checkpoint")
 def test_checkpoints_are_stored_beside_the_rows(repeat_run):
     recs = RunStore(repeat_run).checkpoints()
     assert [(c["trial"], c["label"]) for c in recs] == [(t, lab) for t in range(REPEAT_TRIALS)

@@ -8,8 +8,7 @@ import json
 
 import numpy as np
 import pytest
-
-torch = pytest.importorskip("torch")
+import torch  # noqa: E402 - a declared dependency: missing fails, never skips
 
 from mintex import solve as solve_cli  # noqa: E402
 from mintex import train as train_cli  # noqa: E402

@@ -145,7 +145,7 @@ def test_residuals_of_exact_static_extremal_vanish(lam):
     prob, traj = static_extremal(prob, 0.9, 2.0)
     ev = evaluate(prob, traj)
     assert max(ev.residuals.values()) < 1e-8, ev.residuals
-    assert ev.terminal_miss < 1e-6
+    assert ev.terminal_miss < 1e-5  # the heading's PCHIP interpolant (no overshoot) is third order: 2.6 um here
     # A perturbed heading breaks the state dynamics and is caught by replay.
     tau = traj.t / traj.tf
     bad = Trajectory(traj.t, traj.x, traj.psi + 0.1 * np.sin(np.pi * tau))
@@ -160,7 +160,7 @@ def test_residuals_of_exact_time_varying_extremal_vanish():
     ev = evaluate(prob, traj)
     # Spline-derivative error of 400 samples of a fast-varying field: ~1e-8, far below a perturbation.
     assert max(ev.residuals.values()) < 1e-6, ev.residuals
-    assert ev.terminal_miss < 1e-6 and ev.costate_source == "solver"
+    assert ev.terminal_miss < 1e-5 and ev.costate_source == "solver"  # PCHIP heading: third order
     # Recovering the co-states from the path alone gives the same ones.
     p = recover_costates(prob, Trajectory(traj.t, traj.x, traj.psi), traj.t)
     np.testing.assert_allclose(p, traj.p, atol=1e-6)

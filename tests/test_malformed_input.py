@@ -314,7 +314,6 @@ def test_valid_problems_load_and_give_a_row(spec):
     assert lowest * (1 - 1e-6) <= row["cost"] < math.inf
 
 
-@pytest.mark.skipif(not solvers.discover()["collocation"].available, reason="collocation unavailable")
 @settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(valid_specs())
 def test_valid_problems_give_a_row_from_a_real_solver(spec):

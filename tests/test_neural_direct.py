@@ -7,8 +7,6 @@ import math
 import numpy as np
 import pytest
 
-torch = pytest.importorskip("torch")
-
 from mintex.neural.recipes import make_config, train  # noqa: E402
 from mintex.physics.evaluate import evaluate  # noqa: E402
 from mintex.problem.spec import Field, Problem  # noqa: E402

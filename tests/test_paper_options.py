@@ -6,8 +6,7 @@ from __future__ import annotations
 import math
 
 import pytest
-
-torch = pytest.importorskip("torch")
+import torch  # noqa: E402 - a declared dependency: missing fails, never skips
 
 from mintex.neural.pinn.paper import (  # noqa: E402
     PaperConfig,

@@ -11,8 +11,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-
-torch = pytest.importorskip("torch")
+import torch  # noqa: E402 - a declared dependency: missing fails, never skips
 
 from benchmarks import paper_readings as pr  # noqa: E402
 from mintex.neural.pinn.losses import Annealer  # noqa: E402

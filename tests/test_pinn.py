@@ -9,8 +9,7 @@ import sys
 
 import numpy as np
 import pytest
-
-torch = pytest.importorskip("torch")
+import torch  # noqa: E402 - a declared dependency: missing fails, never skips
 
 from mintex.neural.pinn.common import ExactBCModel  # noqa: E402
 from mintex.neural.pinn.losses import Annealer, paper_weights, pmp_terms  # noqa: E402

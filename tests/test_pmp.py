@@ -168,7 +168,7 @@ def test_field_level_right_hand_sides_use_the_threat():
 
 def test_gekko_heading_expressions_are_the_kernel_formula():
     """On Gekko variables (time scaled by tf: speed tf v) the kernel writes the paper's equations."""
-    gekko = pytest.importorskip("gekko")
+    import gekko  # noqa: E402 - a declared dependency: missing fails, never skips
     m = gekko.GEKKO(remote=False)
     try:
         m.time = np.linspace(0.0, 1.0, 3)

@@ -5,8 +5,10 @@ import json
 import subprocess
 import sys
 
+import casadi  # noqa: E402,F401 - a declared dependency: missing fails
 import numpy as np
 import pytest
+import skfmm  # noqa: E402,F401 - a declared dependency: missing fails
 
 from mintex.physics import eikonal
 from mintex.physics.evaluate import score
@@ -14,10 +16,6 @@ from mintex.physics.lower_bound import bound_from, hessian_bound, interpolant, l
 from mintex.problem.presets import paper_problem
 from mintex.problem.spec import RBF, Field, Problem
 from mintex.run import solvers
-
-pytest.importorskip("casadi")
-pytest.importorskip("skfmm")
-
 from tests.known_problems import PEAK, ROOT, UNIFORM, WS  # noqa: E402
 
 SMALL = {"N_fine": 200, "fmm_grid": 301}  # lighter than the defaults, to keep the tests fast

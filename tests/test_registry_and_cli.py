@@ -35,8 +35,7 @@ REAL = [e.name for e in solvers.entries() if not e.module.startswith("tests.")]
 def test_every_registered_solver_solves_a_tiny_problem(name, box):
     """Both formulations: the workspace as a state constraint, and the paper's (it only frames the pair)."""
     entry = solvers.discover()[name]
-    if not entry.available:
-        pytest.skip(entry.reason)
+    assert entry.available, entry.reason  # every solver's dependencies are declared: a broken install fails
     cls = entry.cls
     assert cls.name and cls.description and cls.handles
     preset = "smoke" if "smoke" in cls.presets else None

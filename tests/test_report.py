@@ -101,12 +101,15 @@ def test_residual_table_matches_rows_and_paper(rep):
     out, rows = rep
     t = pd.read_csv(out / "table2_static.csv").set_index("metric")
     paper = paper_results()["static_table"]
-    assert list(t.index) == [f"L{k}" for k in range(1, 10)] + ["delta"]
-    for m in t.index:
+    assert list(t.index) == [f"L{k}" for k in range(1, 10)] + ["delta", "costates_recovered"]
+    assert t.loc["costates_recovered", "fake-arc_mean"] == 1.0  # the fake solvers return no co-states
+    assert t.loc["costates_recovered", "paper_mean"] == 0.0
+    for m in t.index[:-1]:
         assert t.loc[m, "paper_mean"] == pytest.approx(paper["mean"][m])
         assert t.loc[m, "paper_std"] == pytest.approx(paper["std"][m])
         key = "delta_paper" if m == "delta" else m
-        vals = [r[key] for r in rows if r["solver"] == "fake-arc" and r["status"] == "ok"]
+        # over the feasible ok rows only
+        vals = [r[key] for r in rows if r["solver"] == "fake-arc" and r["status"] == "ok" and r["feasible"]]
         assert t.loc[m, "fake-arc_mean"] == pytest.approx(np.mean(vals), rel=1e-9, abs=1e-300)
         assert t.loc[m, "fake-arc_std"] == pytest.approx(np.std(vals), rel=1e-9, abs=1e-300)
     assert np.isnan(t.loc["L1", "fake-crash_mean"])

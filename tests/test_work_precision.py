@@ -70,8 +70,8 @@ def test_recorder_reads_the_clock_it_is_given():
 
 
 def test_reference_records_its_coarse_starts_and_keeps_the_answer():
-    pytest.importorskip("casadi")
-    pytest.importorskip("skfmm")
+    import casadi  # noqa: E402,F401 - a declared dependency: missing fails
+    import skfmm  # noqa: E402,F401 - a declared dependency: missing fails
     solvers.discover()
     opts = {"N": 30, "N_fine": 60, "fmm_grid": 101, "bends": [0.3, -0.3], "bound": False}
     on = solvers.get("reference")(PEAK, None, opts).run(PEAK)
@@ -147,7 +147,7 @@ def test_curves_follow_each_runs_last_answer(tmp_path):
 
 
 def test_pinn_smoke_checkpoints_are_cpu_ordered_and_change_nothing():
-    pytest.importorskip("torch")
+    import torch  # noqa: E402,F401 - a declared dependency: missing fails
     solvers.discover()
     small = {"checkpoint_every": 10, "candidate_iters": 8, "refine_iters": 15}
     outs = {on: solvers.get("pinn")(UNIFORM, "smoke", {**small, "checkpoints": on}).run(UNIFORM)
@@ -165,8 +165,8 @@ def test_pinn_smoke_checkpoints_are_cpu_ordered_and_change_nothing():
 
 
 def test_collocation_sweep_records_coarse_meshes_and_keeps_the_answer():
-    pytest.importorskip("casadi")
-    pytest.importorskip("skfmm")
+    import casadi  # noqa: E402,F401 - a declared dependency: missing fails
+    import skfmm  # noqa: E402,F401 - a declared dependency: missing fails
     solvers.discover()
     opts = {"N": 30, "fmm_grid": 0, "bends": [0.3, -0.3]}
     plain = solvers.get("collocation")(PEAK, None, opts).run(PEAK)
@@ -221,7 +221,7 @@ def test_report_adds_the_time_to_delta_table_when_the_run_has_checkpoints(tmp_pa
 
 
 def test_gekko_records_each_cheaper_guess_and_keeps_the_answer(monkeypatch):
-    pytest.importorskip("gekko")
+    import gekko  # noqa: E402,F401 - a declared dependency: missing fails
     solvers.discover()
     g = solvers.get("shooting-gekko")(PEAK, None, {"guesses": 3, "fallback": 0, "seeds": "uniform"})
     first, better, dearer = line(PEAK, 0.3), line(PEAK, 0.1), line(PEAK, 0.5)

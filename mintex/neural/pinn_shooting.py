@@ -284,7 +284,8 @@ class PinnShooting(Solver):
         if o.guess == "pinn" and o.fallback:
             own = replay_check(problem, guess)
             info["pinn_cost"], info["pinn_feasible"] = own.credited_cost, own.feasible
-            if traj is not None and own.feasible and not best[0] <= own.credited_cost:
+            # the PINN's own answer wins only where it may set a best (with the box: its samples in it)
+            if traj is not None and own.feasible and own.best_eligible and not best[0] <= own.credited_cost:
                 traj, why = None, f"the extremal costs more (J = {best[0]:.6g}) than the PINN's answer"
             if traj is None:
                 info["answer"] = "pinn"

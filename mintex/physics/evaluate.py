@@ -1,7 +1,8 @@
 """The one evaluator: scores every solver's trajectory with the same code.
 
 :func:`evaluate` (a :class:`~mintex.problem.trajectory.Trajectory`) and :func:`score` (a solver's output) give
-an :class:`Evaluation`: ``cost`` on the solver's own trajectory, the paper's ``cost_paper``, the
+an :class:`Evaluation`: ``cost`` on the solver's own trajectory, the paper's ``cost_paper`` (its right Riemann
+sum on one 512-point grid of the replayed path), the
 replay's ``terminal_miss``, ``replay_cost`` and ``flown_cost``, ``workspace_excursion``, ``feasible``
 (the miss, and the excursion when the box constrains the problem, within ``miss_tol``, default
 :func:`miss_tolerance`) and the unweighted residuals L1-L9 (missing
@@ -18,7 +19,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from scipy.integrate import solve_ivp
-from scipy.interpolate import CubicSpline, make_interp_spline
+from scipy.interpolate import CubicSpline, PchipInterpolator, make_interp_spline
 
 from mintex.physics.pmp import (
     analytic_costate,
@@ -39,9 +40,36 @@ N_RESIDUAL_POINTS = 512  # the paper's collocation count
 # A replayed path ending farther than side / MISS_TOL_DIVISOR from the goal (or leaving the box by more)
 # is infeasible: 0.05 m on the paper's 30 m workspace, the same fraction on any other.
 MISS_TOL_DIVISOR = 600
+# An answer whose own samples leave a constraining box by more than this fraction of its longer side may still
+# be feasible (the miss tolerance bounds its excursion), but it cannot set a trial's best (:func:`may_set_best`):
+# a path allowed out of the box by up to the tolerance is cheaper than the box's optimum, so a solver solving a
+# grown box would otherwise define everyone's delta.  Exact answers keep their samples in the box to round-off.
+BEST_EXCURSION = 1e-6
 # rtol of the replay and of the co-state recovery (DOP853), and their atol in the paper's units: scaled by the
 # problem's power-of-two units (mintex.physics.scaling.units), so exactly this on the paper's problems.
 ODE_TOL = 1e-10
+# Scoring's budget: right-hand-side evaluations per integration (the replay, the co-state recovery).  A smooth
+# answer takes a few thousand (about 6,400 at 201 samples on the paper field); an answer that needs more is
+# pathological, and scoring it would stall the run: it fails instead (ScoringBudgetExceeded).  A count, not a
+# clock, so that the same answer fails on every machine.
+MAX_RHS_CALLS = 400_000
+
+
+class ScoringBudgetExceeded(RuntimeError):
+    """An integration of the evaluator took more than MAX_RHS_CALLS right-hand-side evaluations."""
+
+
+def _budgeted(rhs, what: str):
+    """``rhs`` that raises ScoringBudgetExceeded after MAX_RHS_CALLS calls."""
+    calls = [0]
+
+    def counted(t, y):
+        calls[0] += 1
+        if calls[0] > MAX_RHS_CALLS:
+            raise ScoringBudgetExceeded(f"the {what} took more than {MAX_RHS_CALLS} steps: not scored")
+        return rhs(t, y)
+
+    return counted
 
 
 @dataclass
@@ -55,7 +83,9 @@ class Evaluation:
     terminal_miss: float = float("nan")
     tf: float = float("nan")
     workspace_excursion: float = float("nan")
+    sample_excursion: float = float("nan")  # metres: how far the solver's own samples leave the box
     feasible: bool = False
+    best_eligible: bool = False  # feasible, and (with the box) its samples within BEST_EXCURSION of it
     miss_tol: float = float("nan")  # metres: the tolerance ``feasible`` was decided with
     residuals: dict = field(default_factory=lambda: {k: float("nan") for k in LOSS_NAMES})
     costate_source: str = ""  # "solver" or "recovered"
@@ -76,6 +106,12 @@ def _spline(t, y):
     return make_interp_spline(t, y, k=min(3, t.size - 1), axis=0)
 
 
+def _monotone(t, y):
+    """The shape-preserving (PCHIP) interpolant: it never overshoots its samples, so a heading that jumps at a
+    corner does not ring, and a path between samples in the box stays in the box."""
+    return PchipInterpolator(t, y, axis=0)
+
+
 def running_cost(problem: Problem, x1, x2, t):
     return problem.lam + threat.value(problem.field, x1, x2, t)
 
@@ -89,9 +125,16 @@ def trajectory_cost(problem: Problem, traj: Trajectory) -> float:
 
 
 def paper_cost(problem: Problem, traj: Trajectory) -> float:
-    """The paper's right Riemann sum on the solver's own points."""
+    """The paper's right Riemann sum on a trajectory's own points."""
     c = running_cost(problem, traj.x[1:, 0], traj.x[1:, 1], traj.t[1:])
     return float(np.sum(np.diff(traj.t) * c))
+
+
+def paper_cost_flown(problem: Problem, flown: np.ndarray) -> float:
+    """The paper's right Riemann sum on the replayed path sampled at N_RESIDUAL_POINTS uniform times
+    (``flown``: (N, 3) of t, x1, x2): one grid for every solver, whatever its own sampling."""
+    t, x = flown[:, 0], flown[:, 1:]
+    return float(np.sum(np.diff(t) * running_cost(problem, x[1:, 0], x[1:, 1], t[1:])))
 
 
 def _state_units(problem: Problem) -> np.ndarray:
@@ -101,28 +144,38 @@ def _state_units(problem: Problem) -> np.ndarray:
 
 
 def replay(problem: Problem, traj: Trajectory, dense: int = 0):
-    """Integrate the solver's heading through the true kinematics.
+    """Integrate the solver's heading (its samples' PCHIP interpolant) through the true kinematics.
 
     Returns (terminal_miss, replay_cost, samples) where samples is (dense, 3) of
     (t, x1, x2) when ``dense`` > 0, else None."""
-    psi = _spline(traj.t, np.unwrap(traj.psi))
+    miss, cost, sol = _flown(problem, traj, dense > 0)
+    if sol is None or not dense:
+        return miss, cost, None
+    return miss, cost, _sampled(sol, traj.tf, dense)
+
+
+def _flown(problem: Problem, traj: Trajectory, dense: bool):
+    """(terminal_miss, replay_cost, the integration's dense solution or None) of the flown heading."""
+    psi = _monotone(traj.t, np.unwrap(traj.psi))
     v, tf = problem.speed, traj.tf
 
     def rhs(t, y):
         h = psi(t)
         return [*velocity(v, h), running_cost(problem, y[0], y[1], t)]
 
-    sol = solve_ivp(rhs, (0.0, tf), [*problem.start, 0.0], method="DOP853",
-                    rtol=ODE_TOL, atol=ODE_TOL * _state_units(problem), dense_output=dense > 0)
+    sol = solve_ivp(_budgeted(rhs, "replay"), (0.0, tf), [*problem.start, 0.0], method="DOP853",
+                    rtol=ODE_TOL, atol=ODE_TOL * _state_units(problem), dense_output=dense)
     if not sol.success:
         return float("nan"), float("nan"), None
     end = sol.y[:, -1]
     miss = float(np.hypot(end[0] - problem.goal[0], end[1] - problem.goal[1]))
-    samples = None
-    if dense:
-        ts = np.linspace(0.0, tf, dense)
-        samples = np.column_stack([ts, sol.sol(ts)[:2].T])
-    return miss, float(end[2]), samples
+    return miss, float(end[2]), sol.sol if dense else None
+
+
+def _sampled(sol, tf: float, n: int) -> np.ndarray:
+    """(n, 3) of t, x1, x2: the flown path at n uniform times."""
+    ts = np.linspace(0.0, tf, n)
+    return np.column_stack([ts, sol(ts)[:2].T])
 
 
 def completion_cost(problem: Problem, end, t_end: float) -> float:
@@ -166,7 +219,8 @@ def recover_costates(problem: Problem, traj: Trajectory, t: np.ndarray) -> np.nd
         return list(costate_rate(g1, g2))
 
     u = units(problem)
-    sol = solve_ivp(rhs, (tf, 0.0), pf, method="DOP853", rtol=ODE_TOL, atol=ODE_TOL * u.cost / u.length,
+    sol = solve_ivp(_budgeted(rhs, "co-state recovery"), (tf, 0.0), pf, method="DOP853", rtol=ODE_TOL,
+                    atol=ODE_TOL * u.cost / u.length,
                     t_eval=t[::-1], dense_output=False)
     if not sol.success or sol.y.shape[1] != t.size:
         return np.full((t.size, 2), np.nan)
@@ -220,7 +274,6 @@ def evaluate(problem: Problem, traj: Trajectory | None, miss_tol: float | None =
     if traj is None or traj.check() is not None:
         return ev
     _flight(problem, traj, ev)
-    ev.cost_paper = paper_cost(problem, traj)
     ev.residuals, ev.costate_source = residuals(problem, traj)
     return ev
 
@@ -234,24 +287,34 @@ def _flight(problem: Problem, traj: Trajectory, ev: Evaluation) -> None:
     """Fill ``ev``'s cost, replay, flown cost, excursion and feasibility (``ev.miss_tol`` set)."""
     ev.tf = traj.tf
     ev.cost = trajectory_cost(problem, traj)
-    ev.terminal_miss, ev.replay_cost, replayed = replay(problem, traj, dense=2048)
+    ev.terminal_miss, ev.replay_cost, sol = _flown(problem, traj, dense=True)
+    replayed = None if sol is None else _sampled(sol, traj.tf, 2048)
+    if sol is not None:
+        ev.cost_paper = paper_cost_flown(problem, _sampled(sol, traj.tf, N_RESIDUAL_POINTS))
     if replayed is not None and np.isfinite(ev.replay_cost):
         ev.flown_cost = ev.replay_cost + completion_cost(problem, replayed[-1, 1:], traj.tf)
-    dense = _spline(traj.t, traj.x)(np.linspace(0.0, traj.tf, 2048))
+    dense = _monotone(traj.t, traj.x)(np.linspace(0.0, traj.tf, 2048))
     pts = [traj.x, dense] + ([replayed[:, 1:]] if replayed is not None else [])
     ev.workspace_excursion = workspace_excursion(problem, np.vstack(pts))
+    ev.sample_excursion = workspace_excursion(problem, traj.x)
     # The box counts only where it constrains the problem; without it (the paper's formulation) the
     # excursion is still recorded but a path may leave the box.
     ev.feasible = bool(np.isfinite(ev.terminal_miss) and ev.terminal_miss <= ev.miss_tol
                        and (ev.workspace_excursion <= ev.miss_tol or not problem.box_constraint))
+    ev.best_eligible = ev.feasible and (not problem.box_constraint
+                                        or ev.sample_excursion <= BEST_EXCURSION * length_scale(problem.workspace))
 
 
 def replay_check(problem: Problem, traj: Trajectory | None, miss_tol: float | None = None) -> Evaluation:
-    """:func:`evaluate` without the residuals and the paper's cost (they stay NaN): the feasibility
-    and credited cost of an answer, for a solver choosing among its own answers."""
+    """:func:`evaluate` without the residuals (they stay NaN): the feasibility
+    and credited cost of an answer, for a solver choosing among its own answers (one past the scoring budget
+    is infeasible)."""
     ev = _blank(problem, miss_tol)
     if traj is not None and traj.check() is None:
-        _flight(problem, traj, ev)
+        try:
+            _flight(problem, traj, ev)
+        except ScoringBudgetExceeded:
+            return _blank(problem, miss_tol)
     return ev
 
 
@@ -283,6 +346,16 @@ def credited_cost(cost, flown_cost):
     if cost is None or flown_cost is None:
         return None
     return float(np.fmax(cost, flown_cost)) if np.isfinite(cost) and np.isfinite(flown_cost) else float("nan")
+
+
+def may_set_best(row) -> bool:
+    """Whether a result row (or an :class:`Evaluation`) may set a trial's best: ok, feasible and best-eligible
+    (:data:`BEST_EXCURSION`).  A row scored before that rule has no ``best_eligible``: its feasibility stands."""
+    get = row.get if isinstance(row, dict) else (lambda k, d=None: getattr(row, k, d))
+    if get("status", "ok") != "ok" or not get("feasible"):
+        return False
+    eligible = get("best_eligible")
+    return True if eligible is None else bool(eligible)
 
 
 def relative_gaps(costs, feasible, reference: float | None = None) -> np.ndarray:

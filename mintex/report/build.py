@@ -44,6 +44,7 @@ from mintex.report.tables import (  # noqa: F401 - the tables' names stay import
     wall_margin,
 )
 from mintex.run.cli import ArgumentParser, UsageError, run_main
+from mintex.run.provenance import session_summary
 from mintex.run.runstore import RunStore, file_label
 from mintex.run.solvers import attribute
 
@@ -236,12 +237,15 @@ def paper_tables(out: Path, store: RunStore, config: dict, problem, rows, solver
                                                      for m in (r"$\mu$", r"$\sigma$")]
     tables.append((write_table(out, stem, res, to_latex(
         res, f"Unweighted $\\mathcal{{L}}_1$--$\\mathcal{{L}}_9$ ($\\times 10^{{-3}}$) and $\\delta$ "
-             f"(paper definition) over each solver's ok rows, {kind.replace('_', '-')} field "
+             f"(paper definition, on one 512-point grid of each flown path) over each solver's feasible rows, "
+             f"and where its co-states came from, {kind.replace('_', '-')} field "
              f"{success.mode_suffix(problem.box_constraint)}, beside the paper's {label}.", f"tab:{stem}",
         scale_rows=set(LOSS_NAMES), scale=1e3, headers=heads)),
-        f"Mean and sigma of the unweighted L1-L9 and of delta (paper definition: right-Riemann cost vs "
-        f"the first of {', '.join(config.get('paper_baselines') or ['-'])} that solved the trial) per solver "
-        f"over its ok rows, beside the paper's {label} (CSV in plain units; LaTeX losses x 1e-3).", res))
+        f"Mean and sigma of the unweighted L1-L9 and of delta (paper definition: right-Riemann cost on one "
+        f"512-point grid of the flown path vs the first of {', '.join(config.get('paper_baselines') or ['-'])} "
+        f"that solved the trial) per solver over its feasible ok rows, and where its co-states came from "
+        f"(the solver's own, or recovered by the evaluator: then L1 and L7 vanish on static fields), beside "
+        f"the paper's {label} (CSV in plain units; LaTeX losses x 1e-3).", res))
     inner = set(interior_trials(store, rows)) if problem.box_constraint else set()  # no walls without the box
     if inner and len(inner) < len({r["trial"] for r in rows}):
         ires = residual_table([r for r in rows if r["trial"] in inner], solvers, kind)
@@ -324,7 +328,11 @@ def write_index(out: Path, store: RunStore, config: dict, rows, summary, tables,
              f"CPUs, GPU: {mach.get('gpu', 'none')}"
              + ("; timings taken under parallel workers" if parallel else ""),
              f"- run created {config.get('created', '?')}: `{config.get('command', '')}`",
-             "- rows: [results.csv](results.csv)", "", "## Summary", "",
+             "- rows: [results.csv](results.csv)"]
+    sessions = session_summary(config, rows)
+    if sessions:
+        lines.append(f"- {sessions}")
+    lines += ["", "## Summary", "",
              f"Success: ok and feasible; within {SUMMARY_DELTA:g}: of those, δ ≤ {SUMMARY_DELTA:g} against the "
              "trial's best; CPU: the solve's median; δ median over the successes. Every column of every solver: "
              "[table_solvers.csv](table_solvers.csv).", "", to_markdown(summary), "", "## Tables", ""]

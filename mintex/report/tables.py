@@ -67,17 +67,31 @@ def loss_weight_table() -> pd.DataFrame:
 
 
 def residual_table(rows: list[dict], solvers: list[str], kind: str) -> pd.DataFrame:
-    """Rows L1..L9 and delta; columns the paper's mean/std, then each solver's mean/std (ok rows)."""
+    """Rows L1..L9 and delta, then where each solver's co-states came from; columns the paper's mean/std, then
+    each solver's mean/std over its feasible ok rows (delta: the paper's definition, each cost the right
+    Riemann sum on one 512-point grid of the flown path)."""
     paper = paper_results()["static_table" if kind == "static" else "time_varying_table"]
     out = []
+    good = {s: [r for r in rows if r["solver"] == s and r["status"] == "ok" and r.get("feasible")]
+            for s in solvers}
     for metric in (*LOSS_NAMES, "delta"):
         key = "delta_paper" if metric == "delta" else metric
         rec = {"metric": metric, "paper_mean": paper["mean"].get(metric), "paper_std": paper["std"].get(metric)}
         for s in solvers:
-            vals = [r[key] for r in rows if r["solver"] == s and r["status"] == "ok"]
+            vals = [r[key] for r in good[s]]
             rec[f"{s}_mean"], rec[f"{s}_std"] = mean(vals), std(vals)
         out.append(rec)
+    # L1 and L7 of a static field vanish by construction where the evaluator recovers the co-states
+    rec = {"metric": RECOVERED, "paper_mean": 0.0, "paper_std": None}
+    for s in solvers:
+        rec[f"{s}_mean"], rec[f"{s}_std"] = mean([r.get("costate_source") == "recovered" for r in good[s]]), None
+    out.append(rec)
     return pd.DataFrame(out)
+
+
+# The residual table's last row: the fraction of a solver's rows whose co-states the evaluator recovered from
+# the path (0: the solver's own, as the paper's network), where L1 and L7 mean less (0 on static fields).
+RECOVERED = "costates_recovered"
 
 
 def wall_margin(workspace) -> float:

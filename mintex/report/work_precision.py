@@ -38,11 +38,14 @@ def _key(r: dict) -> tuple:
 
 
 def trial_best(rows: list[dict]) -> dict:
-    """{trial: least credited cost of its feasible ok rows} (trials with none are left out)."""
+    """{trial: least credited cost of its rows that may set it (:func:`mintex.physics.evaluate.may_set_best`)}
+    (trials with none are left out)."""
+    from mintex.physics.evaluate import may_set_best
+
     best: dict = {}
     for r in rows:
         c = _credited(r)
-        if r.get("status") == "ok" and r.get("feasible") and math.isfinite(c):
+        if may_set_best(r) and math.isfinite(c):
             best[r["trial"]] = min(best.get(r["trial"], math.inf), c)
     return best
 

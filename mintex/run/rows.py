@@ -14,20 +14,21 @@ import math
 
 import numpy as np
 
-from mintex.physics.evaluate import Evaluation, credited_cost, score
+from mintex.physics.evaluate import Evaluation, credited_cost, may_set_best, score
 from mintex.physics.residuals import LOSS_NAMES
 
 # Keys of every row, in order (the CSV export flattens start/goal into start_x1 ...).  A row without
 # ``repeat`` reads as repeat 0 (readers use row.get("repeat", 0)).
 ROW_KEYS = ("trial", "solver", "repeat", "status", "message", "skipped", "cost", "cost_paper",
-            "replay_cost", "flown_cost", "terminal_miss", "workspace_excursion", "tf", "feasible", "miss_tol",
-            "delta", "delta_paper", "delta_paper_vs",
+            "replay_cost", "flown_cost", "terminal_miss", "workspace_excursion", "sample_excursion", "tf",
+            "feasible", "best_eligible", "miss_tol", "delta", "delta_paper", "delta_paper_vs",
             *LOSS_NAMES,
             "costate_source", "wall_time_s", "cpu_s", "build_time_s", "iterations", "seed", "solver_seed",
-            "preset", "start", "goal", "parallel")
-# Keys that vary from run to run with the machine and its load, not with the solve (excluded
-# when comparing runs).  Readers use row.get("cpu_s"): a row may have none.
-TIMING_KEYS = ("wall_time_s", "cpu_s", "build_time_s", "parallel")
+            "preset", "start", "goal", "parallel", "session")
+# Keys that vary from run to run with the machine and its load or with the run's history (``session``: the
+# runner's session that made the row, config.json ``sessions``), not with the solve (excluded when comparing
+# runs).  Readers use row.get("cpu_s"): a row may have none.
+TIMING_KEYS = ("wall_time_s", "cpu_s", "build_time_s", "parallel", "session")
 # Keys of one checkpoint record (checkpoints.jsonl): an intermediate answer scored like a final one.
 CHECKPOINT_KEYS = ("trial", "solver", "repeat", "label", "cpu_s", "cost", "flown_cost", "terminal_miss",
                    "feasible")
@@ -87,8 +88,9 @@ def measurements(out, ev, build, wall) -> dict:
     """The fields a row and a solve record share (residuals flat, by name)."""
     return {"status": out.status, "cost": ev.cost, "cost_paper": ev.cost_paper, "replay_cost": ev.replay_cost,
             "flown_cost": ev.flown_cost, "terminal_miss": ev.terminal_miss,
-            "workspace_excursion": ev.workspace_excursion, "tf": ev.tf, "feasible": ev.feasible,
-            "miss_tol": ev.miss_tol, **ev.residuals, "costate_source": ev.costate_source or None,
+            "workspace_excursion": ev.workspace_excursion, "sample_excursion": ev.sample_excursion, "tf": ev.tf,
+            "feasible": ev.feasible, "best_eligible": ev.best_eligible, "miss_tol": ev.miss_tol, **ev.residuals,
+            "costate_source": ev.costate_source or None,
             "wall_time_s": wall, "cpu_s": cpu_seconds(out), "build_time_s": build, "iterations": out.iterations}
 
 
@@ -98,7 +100,7 @@ def run_row(out, ev, *, trial: int, solver: str, repeat: int, skipped: bool, bui
     row = {"trial": trial, "solver": solver, "repeat": repeat, "message": str(out.message or "")[:MESSAGE_CHARS],
            "skipped": skipped, "delta": None, "delta_paper": None, "delta_paper_vs": None,
            **measurements(out, ev, build, wall), "seed": seed, "solver_seed": solver_seed, "preset": preset,
-           "start": list(start), "goal": list(goal), "parallel": parallel}
+           "start": list(start), "goal": list(goal), "parallel": parallel, "session": None}
     return clean({k: row[k] for k in ROW_KEYS})
 
 
@@ -107,7 +109,8 @@ def solve_record(name: str, preset: str, out, ev, build, wall) -> dict:
     m = measurements(out, ev, build, wall)
     residuals = {k: m.pop(k) for k in LOSS_NAMES}
     keys = ("status", "cost", "cost_paper", "replay_cost", "flown_cost", "terminal_miss", "workspace_excursion",
-            "tf", "feasible", "miss_tol", "wall_time_s", "cpu_s", "build_time_s", "iterations")
+            "sample_excursion", "tf", "feasible", "best_eligible", "miss_tol", "wall_time_s", "cpu_s",
+            "build_time_s", "iterations")
     return clean({"solver": name, "preset": preset, "status": m["status"], "message": out.message,
                   **{k: m[k] for k in keys[1:]}, "residuals": residuals,
                   "costate_source": ev.costate_source})
@@ -149,12 +152,13 @@ def add_deltas(rows: list[dict], baselines=()) -> list[dict]:
 
     delta = (J - best) / best with J a row's credited cost max(``cost``, ``flown_cost``) (the
     latter: the evaluator's cost of flying its heading and then straight to the goal; see
-    :mod:`mintex.physics.evaluate`) and best the least J among the trial's feasible ``ok`` rows;
+    :mod:`mintex.physics.evaluate`) and best the least J among the trial's rows that may set it (ok, feasible
+    and with the box their samples in it: :func:`mintex.physics.evaluate.may_set_best`);
     delta_paper = (cost_paper - base) / base with base the right-Riemann cost of the first of
     ``baselines`` (the run's, from :func:`mintex.run.solvers.paper_baselines`) that solved the trial feasibly
     (its first such row when it ran several repeats; the paper's delta = (C_PINN - C_analytic) / C_analytic)."""
     good = [r for r in rows if r["status"] == "ok" and r["feasible"] and credited(r) is not None]
-    best = min((credited(r) for r in good), default=None)
+    best = min((credited(r) for r in good if may_set_best(r)), default=None)
     base_row = next((r for name in baselines for r in good
                      if r["solver"] == name and r["cost_paper"] is not None), None)
     for r in rows:

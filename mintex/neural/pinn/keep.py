@@ -30,21 +30,24 @@ def keep_best(problem: Problem, final: Trajectory, checkpoints, known: dict | No
               ) -> tuple[Trajectory, dict]:
     """The cheapest answer among the checkpoints and the final one whose replay is feasible (its
     credited cost decides; within a relative ``TIE`` the later answer stands); the final answer when
-    none is.  Checkpoints made before the PMP loss trained anything (``UNTRAINED``: the fit to the
+    none is.  Answers that may set a trial's best (:func:`mintex.physics.evaluate.may_set_best`: with the
+    box, samples in it) come first: a cheaper answer that leaves the box is kept only when no other is
+    feasible.  Checkpoints made before the PMP loss trained anything (``UNTRAINED``: the fit to the
     initial guesses) are not candidates, so the answer is always a network trained by that loss.
-    ``known``: label -> (feasible, cost) of answers already replayed (read and filled in, so a caller
-    that asks again replays only the new ones; labels must be unique, the final answer's is "final").
+    ``known``: label -> (feasible, cost, best-eligible) of answers already replayed (read and filled in, so a
+    caller that asks again replays only the new ones; labels must be unique, the final answer's is "final").
     Returns (trajectory, info): ``kept`` (the checkpoint's label or "final"), ``feasible`` (whether
     the kept answer is) and ``replays`` ([label, feasible, credited cost] per answer tried)."""
     known = {} if known is None else known
     tried = [(c.label, c.trajectory) for c in trained(checkpoints)] + [("final", final)]
-    replays, best = [], ("final", final, float("inf"))
+    replays, best = [], ("final", final, float("inf"), False)
     for label, traj in reversed(tried):  # latest first: an earlier answer must be cheaper by more than TIE
         if label not in known:
             ev = replay_check(problem, traj)
-            known[label] = (bool(ev.feasible), float(ev.credited_cost))
-        feasible, cost = known[label]
+            known[label] = (bool(ev.feasible), float(ev.credited_cost), bool(ev.best_eligible))
+        feasible, cost, eligible = known[label]
         replays.append([label, feasible, cost])
-        if feasible and cost < best[2] * (1.0 - TIE):
-            best = (label, traj, cost)
+        better = eligible > best[3] or (eligible == best[3] and cost < best[2] * (1.0 - TIE))
+        if feasible and better:
+            best = (label, traj, cost, eligible)
     return best[1], {"kept": best[0], "feasible": best[2] < float("inf"), "replays": replays[::-1]}
