@@ -3,6 +3,7 @@ PINN answer (tests/data/published/00-57-40-dynamic.csv) and the best known cost.
 
     python benchmarks/published.py solve [--reading NAME] [--option KEY=VALUE ...] [--out runs/published]
     python benchmarks/published.py screen [--workers 2] [--only a,b] [--epochs N] [--out runs/published]
+    python benchmarks/published.py pairs --readings n-D[,..] [--trials 5] [--workers 2] [--out runs/published]
     python benchmarks/published.py summary [--out runs/published]
     python benchmarks/published.py readings
 
@@ -14,7 +15,12 @@ once and kept in OUT/best.json).  ``screen`` runs every reading of :data:`READIN
 (resumable: one OUT/<reading>.json row and .csv trajectory each), ``summary`` prints and writes
 OUT/summary.md: each reading's levels, its numbers and whether it **reproduces the pair**: feasible,
 delta <= 1e-3 against the best known cost (credited with max(cost, flown cost)), tf within 1 % of the
-CSV's, and L3, L4, L7 each at most 10 x the CSV's.
+CSV's, and L3, L4, L7 each at most 10 x the CSV's.  The summary scores every reading's stored trajectory
+(OUT/<reading>.csv) again with the current evaluator, so that readings run under older scoring code compare
+on one footing.  ``pairs`` runs the readings that reproduce the pair on the 5 + 5 screen pairs (the first
+``--trials`` make-benchmark pairs of each paper field, the paper's formulation, ``reference`` beside them:
+OUT/pairs/<field>/<reading>, resumable), and the summary adds their Tables II/III closeness
+(benchmarks/paper_readings.py's: mean |log10(ours / paper)| over L1-L9) and success.
 
 The readings vary the choices the paper's text leaves open and the authors' CSV or follow-up code
 (aeballentine/hybrid_optimal_control_methods, minimum_threat/run.py, training_min_threat_multi.py) hint
@@ -251,10 +257,85 @@ def cmd_screen(args) -> int:
     return cmd_summary(args)
 
 
+def rescored(row: dict, csv: Path) -> dict:
+    """``row`` with the current evaluator's scores of its stored trajectory (the row itself without one)."""
+    import pandas as pd
+
+    from mintex.physics.evaluate import evaluate
+    from mintex.problem.loader import loads_problem
+    from mintex.problem.trajectory import Trajectory
+
+    if not csv.is_file():
+        return row
+    d = pd.read_csv(csv)
+    p = np.c_[d.p1, d.p2] if "p1" in d else None
+    ev = evaluate(loads_problem(json.dumps(PAIR)), Trajectory(d.time.to_numpy(float), np.c_[d.x1, d.x2],
+                                                             d.psi.to_numpy(float), p))
+    keys = ("cost", "flown_cost", "terminal_miss", "tf", "feasible", "residuals")
+    return {**row, **{k: getattr(ev, k) for k in keys}}
+
+
+def pair_command(name: str, field: str, args) -> list[str]:
+    """The compare run of one reading on the screen pairs of one field."""
+    cmd = [sys.executable, "-m", "mintex.compare", "--solvers", "pinn:paper,reference", "--preset", "paper",
+           "--trials", str(args.trials), "--workers", str(args.workers), "--timeout", "3600", "--resume",
+           "--box-constraint", "false", "--field", field, "--out", str(Path(args.out) / "pairs" / field / name),
+           "--no-progress"]
+    for k, v in READINGS[name].items():
+        cmd += ["--option", f"pinn:paper.{k}={option_text(v)}"]
+    return cmd
+
+
+def cmd_pairs(args) -> int:
+    names = [n.strip() for n in args.readings.split(",") if n.strip()]
+    if not names or any(n not in READINGS for n in names):
+        print(f"published: --readings {args.readings}: names of {', '.join(READINGS)}", file=sys.stderr)
+        return 2
+    for name in names:
+        for field in ("paper-static", "paper-time-varying"):
+            print("$", " ".join(["python", *pair_command(name, field, args)[1:]]), flush=True)
+            rc = subprocess.run(pair_command(name, field, args), cwd=ROOT).returncode
+            if rc:
+                return rc
+    return 0
+
+
+def pairs_table(out: Path) -> list[str]:
+    """Per reading run on the screen pairs: success, delta median and closeness per field."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from paper_readings import summarize  # noqa: E402 - the first screen's statistics
+
+    from mintex.run.runstore import RunStore
+
+    root = out / "pairs" / "paper-static"
+    done = sorted(p.name for p in root.glob("*")) if root.is_dir() else []
+    if not done:
+        return []
+    lines = ["", "Readings that reproduce the pair, on the 5 + 5 screen pairs (paper's formulation; closeness: "
+             "mean |log10(ours / paper)| over L1-L9 against Tables II and III, 0 is the paper's):", "",
+             "| reading | field | success | δ median vs best | closeness | L3, L4, L7 within 10 × | CPU s |",
+             "|---|---|---|---|---|---|---|"]
+    for name in done:
+        for field in ("paper-static", "paper-time-varying"):
+            store = RunStore(out / "pairs" / field / name)
+            s = summarize(store, field)
+            if s.get("state") == "pending":
+                continue
+            deltas = sorted(r["delta"] for r in store.rows()
+                            if r["solver"] == "pinn:paper" and r.get("feasible") and r.get("delta") is not None)
+            med = _g(deltas[len(deltas) // 2]) if deltas else "–"
+            close = "–" if s["closeness"] is None else f"{s['closeness']:.2f}"
+            lines.append(f"| {name} | {field} | {s['success']}/{s['done']} of {s['trials']} | {med} | {close} | "
+                         f"{'yes' if s['within10'] else 'no'} | {_g(s['cpu'], '.0f')} |")
+    return lines
+
+
 def cmd_summary(args) -> int:
     out = Path(args.out)
-    best, ref = best_known(out), csv_values()
-    rows = {n: json.loads((out / f"{n}.json").read_text()) for n in READINGS if (out / f"{n}.json").is_file()}
+    known = best_known(out)
+    best, ref = rescored(known, out / f"best-{known.get('best_solver', 'reference')}.csv"), csv_values()
+    rows = {n: rescored(json.loads((out / f"{n}.json").read_text()), out / f"{n}.csv")
+            for n in READINGS if (out / f"{n}.json").is_file()}
     lines = ["# The published pair: readings of `pinn --preset paper`", "",
              "Paper-time-varying, start (-4.2610054, 11.437855), goal (8.628517, -1.378726), the paper's "
              "formulation; 10,000 epochs, seed 0. A reading reproduces the pair when it is feasible, "
@@ -269,6 +350,7 @@ def cmd_summary(args) -> int:
     pending = [n for n in READINGS if n not in rows]
     if pending:
         lines += ["", f"Pending: {', '.join(pending)}."]
+    lines += pairs_table(out)
     text = "\n".join(lines) + "\n"
     (out / "summary.md").write_text(text)
     print(text)
@@ -278,7 +360,7 @@ def cmd_summary(args) -> int:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="published", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    for name in ("solve", "screen", "summary", "readings"):
+    for name in ("solve", "screen", "pairs", "summary", "readings"):
         p = sub.add_parser(name)
         p.add_argument("--out", default="runs/published")
         if name == "solve":
@@ -286,15 +368,20 @@ def main(argv=None) -> int:
             p.add_argument("--option", action="append", help="KEY=VALUE for pinn --preset paper")
         if name in ("solve", "screen"):
             p.add_argument("--epochs", type=int, default=0, help="override the 10,000 epochs (tests)")
-        if name == "screen":
+        if name in ("screen", "pairs"):
             p.add_argument("--workers", type=int, default=2)
+        if name == "screen":
             p.add_argument("--only", default="")
+        if name == "pairs":
+            p.add_argument("--readings", required=True)
+            p.add_argument("--trials", type=int, default=5)
     args = ap.parse_args(argv)
     if args.cmd == "readings":
         for n, opts in READINGS.items():
             print(n, json.dumps(opts))
         return 0
-    return {"solve": cmd_solve, "screen": cmd_screen, "summary": cmd_summary}[args.cmd](args)
+    cmds = {"solve": cmd_solve, "screen": cmd_screen, "pairs": cmd_pairs, "summary": cmd_summary}
+    return cmds[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -78,7 +78,8 @@ def test_solve_cli_end_to_end(tmp_path):
 def test_solve_cli_timeout_kills_and_exits_1(tmp_path):
     prob = tmp_path / "p.json"
     prob.write_text(TINY.dumps())
-    r = run_cli(str(prob), "--solver", "straight-line", "--preset", "slow", "--timeout", "3")
+    # the solver sleeps 60 s; 15 s leaves its build (imports, a child process) room on a loaded machine
+    r = run_cli(str(prob), "--solver", "straight-line", "--preset", "slow", "--timeout", "15")
     assert r.returncode == 1
     assert json.loads(r.stdout)["status"] == "timeout"
 

@@ -45,6 +45,7 @@ from mintex.report.tables import (  # noqa: F401 - the tables' names stay import
 )
 from mintex.run.cli import ArgumentParser, UsageError, run_main
 from mintex.run.provenance import session_summary
+from mintex.run.rows import skip_note
 from mintex.run.runstore import RunStore, file_label
 from mintex.run.solvers import attribute
 
@@ -217,7 +218,8 @@ def make_report(run, out=None, figures: bool = True) -> Path:
     tables += run_tables(out, store, config, problem, rows, solvers)
     mode = success.mode_suffix(run_box_constraint(store))
     figs = [(png, f"{desc} {mode}") for png, desc in make_figures(store, rows, solvers, out)] if figures else []
-    summary = summary_table(rows, solvers, mode[1:-1])
+    notes = [skip_note([r for r in rows if r["solver"] == s]) for s in solvers]
+    summary = summary_table(rows, solvers, mode[1:-1]).assign(note=notes)
     write_index(out, store, config, rows, summary, tables, figs)
     return out
 
@@ -335,7 +337,11 @@ def write_index(out: Path, store: RunStore, config: dict, rows, summary, tables,
     lines += ["", "## Summary", "",
              f"Success: ok and feasible; within {SUMMARY_DELTA:g}: of those, δ ≤ {SUMMARY_DELTA:g} against the "
              "trial's best; CPU: the solve's median; δ median over the successes. Every column of every solver: "
-             "[table_solvers.csv](table_solvers.csv).", "", to_markdown(summary), "", "## Tables", ""]
+             "[table_solvers.csv](table_solvers.csv).", "", to_markdown(summary.drop(columns=["note"])), ""]
+    notes = [f"{s} {n}" for s, n in zip(summary["solver"], summary["note"]) if n]
+    if notes:
+        lines += [f"Not failures: {'; '.join(notes)}.", ""]
+    lines += ["## Tables", ""]
     for files, desc, df in tables:
         lines += [f"**{files[0].rsplit('.', 1)[0]}** ([CSV]({files[0]}), [LaTeX]({files[1]})): {desc}", ""]
         if files[0] != "table_solvers.csv":  # the 30-column comparison stays in its files
