@@ -205,6 +205,8 @@ def table(rows: dict[str, dict], best: dict, ref: dict) -> list[str]:
     lines.append("| the authors' PINN (CSV) | " + " | ".join(
         [_g(ref["cost"], ".6f"), _g(ref["cost"] / b - 1), _g(ref["tf"], ".4f"), "–",
          *(_g(ref[k]) for k in TERMS), f"{ref['cpu_s']:.0f} (GPU)", "–"]) + " |")
+    theirs = rescored({"cpu_s": None}, CSV)  # the authors' samples through mintex's evaluator: the rule's check
+    rows = {"the authors' PINN, scored by mintex": theirs, **rows}
     lines.append(f"| best known (`{best.get('best_solver', 'reference')}`) | " + " | ".join(
         [_g(b, ".6f"), "0", _g(best.get("tf"), ".4f"), _g(best.get("terminal_miss")), *(["–"] * 9),
          _g(best.get("cpu_s"), ".1f"), "–"]) + " |")
@@ -340,7 +342,9 @@ def cmd_summary(args) -> int:
              "Paper-time-varying, start (-4.2610054, 11.437855), goal (8.628517, -1.378726), the paper's "
              "formulation; 10,000 epochs, seed 0. A reading reproduces the pair when it is feasible, "
              f"δ ≤ {DELTA_MAX:g}, tf within {TF_TOL:.0%} of the CSV's and L3, L4, L7 ≤ {TERM_FACTOR:g} × "
-             "the CSV's.",
+             "the CSV's. The CSV's row is its own columns (J: the trapezoid of its running-cost column); the next "
+             "row scores its samples with mintex's evaluator (J credited: max(cost, flown cost)), as every reading "
+             "is scored.",
              "", "| factor | choice | source | level + |", "|---|---|---|---|"]
     for f, (what, src, _, plus) in FACTORS.items():
         lines.append(f"| {f} | {what} | {src} | {', '.join(f'{k}={option_text(v)}' for k, v in plus.items())} |")
