@@ -342,9 +342,9 @@ def cmd_summary(args) -> int:
              "Paper-time-varying, start (-4.2610054, 11.437855), goal (8.628517, -1.378726), the paper's "
              "formulation; 10,000 epochs, seed 0. A reading reproduces the pair when it is feasible, "
              f"δ ≤ {DELTA_MAX:g}, tf within {TF_TOL:.0%} of the CSV's and L3, L4, L7 ≤ {TERM_FACTOR:g} × "
-             "the CSV's. The CSV's row is its own columns (J: the trapezoid of its running-cost column); the next "
-             "row scores its samples with mintex's evaluator (J credited: max(cost, flown cost)), as every reading "
-             "is scored.",
+             "the CSV's. The CSV's row is its own columns (J: the trapezoid of its running-cost column); the "
+             "next row scores its samples with mintex's evaluator (J credited: max(cost, flown cost)), as every "
+             "reading is scored.",
              "", "| factor | choice | source | level + |", "|---|---|---|---|"]
     for f, (what, src, _, plus) in FACTORS.items():
         lines.append(f"| {f} | {what} | {src} | {', '.join(f'{k}={option_text(v)}' for k, v in plus.items())} |")
