@@ -64,6 +64,11 @@ FACTORS = {
     "F": ("tf", "tf", "head", "output"),
     "G": ("stopping tolerance", "tol", 1e-3, 0.0),
 }
+# The choices the second screen (benchmarks/published.py) varies, held here at the values this screen ran
+# with: a reading gives them to compare wherever ``pinn --preset paper``'s defaults now differ, so that this
+# design keeps meaning what it measured.
+FIXED = {"tf_start": 0.0, "tf_delay": 0, "tf_lr": 0.0, "out_scale": "workspace", "in_scale": "workspace",
+         "p_scale": 1.0, "value_weights": False, "residual": "time", "loss": "mse", "lr_steps": ""}
 SHORT = {"L8,L9": "L8-9", "replace": "repl", "multiply": "mult", "output": "out", "heaviest": "heavy"}
 
 
@@ -83,7 +88,7 @@ def preset_defaults() -> dict:
     """``pinn --preset paper``'s values of the factors' options (PaperConfig and the preset's overrides)."""
     from mintex.run import solvers
     cfg = solvers.get("pinn").check_options("paper", {})
-    return {key: getattr(cfg, key) for _, key, *_ in FACTORS.values()}
+    return {key: getattr(cfg, key) for key in [*(v[1] for v in FACTORS.values()), *FIXED]}
 
 
 def readings() -> dict[str, dict]:
@@ -96,8 +101,10 @@ def readings() -> dict[str, dict]:
         out[f"r{i}"] = {f: FACTORS[f][2 if s < 0 else 3] for f, s in signs.items()}
     for name, (opts, _) in EXTRAS.items():
         out[name] = {**base, **{f: opts[v[1]] for f, v in FACTORS.items() if v[1] in opts}}
+    fixed = {k: v for k, v in FIXED.items() if v != defaults.get(k, v)}
     return {name: {"levels": levels,
-                   "options": {FACTORS[f][1]: v for f, v in levels.items() if v != defaults[FACTORS[f][1]]},
+                   "options": {**{FACTORS[f][1]: v for f, v in levels.items() if v != defaults[FACTORS[f][1]]},
+                               **fixed},
                    "fields": EXTRAS[name][1] if name in EXTRAS else FIELDS}
             for name, levels in out.items()}
 
@@ -150,6 +157,8 @@ def finished(folder: Path, name: str, args) -> bool:
         return False
     levels = readings()[name]["levels"]
     if any(resolved.get(FACTORS[f][1]) != v for f, v in levels.items()):
+        return False
+    if any(resolved.get(k, v) != v for k, v in FIXED.items()):  # older configs lack them: they were these
         return False
     if resolved.get("epochs") != (args.epochs or 10_000):
         return False

@@ -88,11 +88,11 @@ def _levels() -> dict[str, dict[str, int]]:
 
 
 def options_of(signs: dict[str, int]) -> dict:
-    """The options of a reading: its "+" factors' options (the "-" levels are the preset's defaults)."""
+    """The options of a reading, every factor's given at its level ("-" where ``signs`` has none: reading r7's
+    values), so that a reading means the same whatever ``pinn --preset paper``'s defaults are."""
     opts: dict = {}
-    for f, s in signs.items():
-        if s > 0:
-            opts.update(FACTORS[f][3])
+    for f, (_, _, minus, plus) in FACTORS.items():
+        opts.update(plus if signs.get(f, -1) > 0 else minus)
     return opts
 
 

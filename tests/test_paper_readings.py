@@ -249,3 +249,13 @@ def test_a_folder_begun_under_other_preset_defaults_is_not_resumed(tmp_path, cap
     monkeypatch.setattr(pr.subprocess, "run", lambda cmd: calls.append(cmd) or SimpleNamespace(returncode=0))
     assert pr.main(["run", "--fields", "paper-static", "--out", str(tmp_path), "--only", "r2"]) == 0
     assert len(calls) == 1  # under the defaults it was begun with: resumed
+
+
+def test_readings_pin_the_second_screens_choices_where_the_preset_moved_them(monkeypatch):
+    """When pinn --preset paper takes a reading of the published pair's screen (tf_start, out_scale, ...), the
+    first screen's readings still run as they were measured: those options are given at their old values."""
+    values = {**pr.preset_defaults(), "tf_start": 1.25, "out_scale": "metres"}
+    monkeypatch.setattr(pr, "preset_defaults", lambda: values)
+    for name, r in pr.readings().items():
+        assert r["options"]["tf_start"] == 0.0 and r["options"]["out_scale"] == "workspace", name
+        assert "p_scale" not in r["options"]  # unchanged defaults are not repeated
