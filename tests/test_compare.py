@@ -245,7 +245,8 @@ def _run_processes(tag: str) -> dict[int, tuple[int, str]]:
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["sigterm", "sigkill"])
 def test_killed_runner_takes_its_pool_and_solvers_along(tmp_path, uniform, sig):
     """--workers 2: soon after the runner's death (20 s, for a loaded machine) no process of the run is
-    left, and no trial starts after it (fake-hang outlives every --timeout, so each trial starts a new solver process)."""
+    left, and no trial starts after it (fake-hang outlives every --timeout, so each trial starts a new solver
+    process)."""
     tag = f"{os.getpid()}-{int(sig)}-{time.time_ns()}"
     e = {**env(), "MINTEX_TEST_RUN": tag}
     out = tmp_path / "run"
