@@ -110,8 +110,9 @@ def readings() -> dict[str, dict]:
 
 
 def preset_reading() -> str | None:
-    """The reading ``pinn --preset paper`` is (the one with no options), if any."""
-    return next((n for n, r in readings().items() if not r["options"]), None)
+    """The reading whose levels ``pinn --preset paper`` has (its options are only the second screen's choices,
+    :data:`FIXED`), if any."""
+    return next((n for n, r in readings().items() if set(r["options"]) <= set(FIXED)), None)
 
 
 def option_text(value) -> str:

@@ -50,7 +50,7 @@ def test_output_scaling_multiplies_positions_and_costates():
     prob = paper_problem("paper-static")
     tau = torch.linspace(0, 1, 16)[:, None]
     torch.manual_seed(3)
-    base = PaperModel(prob, PaperConfig(**SMALL))
+    base = PaperModel(prob, PaperConfig(**SMALL, out_scale="workspace", p_scale=1.0))
     torch.manual_seed(3)
     scaled = PaperModel(prob, PaperConfig(**SMALL, out_scale="metres", p_scale=10.0))
     x1, _, psi, p1, _, _ = base(tau)

@@ -38,8 +38,10 @@ def test_design_is_a_valid_resolution_three_fraction_with_the_base_first():
     reads = pr.readings()
     assert reads["r1"]["levels"] == {f: v[2] for f, v in pr.FACTORS.items()}  # r1 = the base levels
     preset = pr.preset_reading()
-    assert preset in reads and reads[preset]["options"] == {}  # the reading --preset paper is
-    assert config_of({}) == config_of(reads[preset]["options"])
+    assert preset == "r7" and set(reads[preset]["options"]) <= set(pr.FIXED)  # the levels --preset paper has
+    pinned, now = config_of(reads[preset]["options"]), config_of({})  # r7 as screened, the preset
+    assert {k: pinned[k] for k in pr.FIXED} == pr.FIXED  # the second screen's choices at their old values
+    assert all(pinned[v[1]] == now[v[1]] for v in pr.FACTORS.values())
 
 
 def test_readings_keep_their_levels_when_the_preset_takes_another_one(monkeypatch):
@@ -254,8 +256,8 @@ def test_a_folder_begun_under_other_preset_defaults_is_not_resumed(tmp_path, cap
 def test_readings_pin_the_second_screens_choices_where_the_preset_moved_them(monkeypatch):
     """When pinn --preset paper takes a reading of the published pair's screen (tf_start, out_scale, ...), the
     first screen's readings still run as they were measured: those options are given at their old values."""
-    values = {**pr.preset_defaults(), "tf_start": 1.25, "out_scale": "metres"}
+    values = {**pr.preset_defaults(), "tf_start": 1.25, "out_scale": "metres", "p_scale": 1.0}
     monkeypatch.setattr(pr, "preset_defaults", lambda: values)
     for name, r in pr.readings().items():
         assert r["options"]["tf_start"] == 0.0 and r["options"]["out_scale"] == "workspace", name
-        assert "p_scale" not in r["options"]  # unchanged defaults are not repeated
+        assert "p_scale" not in r["options"]  # a default at the screened value is not repeated

@@ -260,10 +260,22 @@ def test_keep_best_returns_the_cheapest_feasible_replay_and_never_an_untrained_f
     traj, info = keep_best(prob, line, [Checkpoint(0.2, twin, "refine")])
     assert traj is line and info["kept"] == "final"
     # Answers already replayed (known) are not replayed again, and the info says whether one is feasible.
-    known = {"refine": (False, 1.0)}
+    known = {"refine": (False, 1.0, False)}  # (feasible, credited cost, best-eligible)
     traj, info = keep_best(prob, bent, [Checkpoint(0.3, line, "refine")], known)
     assert traj is bent and info["kept"] == "final" and not info["feasible"]
     assert set(known) == {"refine", "final"} and known["final"][0] is False
+    # In a constraining box, an answer whose samples leave it (feasible within the tolerance) is kept only when
+    # no answer that keeps to the box is feasible, however cheap.
+    boxed = Problem(((-10.0, 10.0), (-15.0, 15.0)), 10.0, 0.5, Field("static", (), 2.0, 5.0),
+                    (-10.0, -10.0), (10.0, 8.0))
+    out_x = line.x + np.array([-0.02, 0.0]) * np.sin(np.linspace(0, np.pi, 80))[:, None]  # 2 cm out at x = -10
+    outside = Trajectory(t, out_x, line.psi)
+    known = {"refine": (True, 0.5, False), "final": (True, 0.9, True)}  # the checkpoint cheaper, but out
+    traj, info = keep_best(boxed, line, [Checkpoint(0.3, outside, "refine")], known)
+    assert traj is line and info["kept"] == "final"
+    known = {"refine": (True, 0.5, False), "final": (False, 0.9, True)}  # the in-box answer infeasible
+    traj, info = keep_best(boxed, line, [Checkpoint(0.3, outside, "refine")], known)
+    assert traj is outside and info["kept"] == "refine"
 
 
 def test_fast_pinn_refines_the_next_candidates_while_no_answer_is_feasible(monkeypatch):

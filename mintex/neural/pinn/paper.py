@@ -85,15 +85,18 @@ class PaperConfig:
     checkpoint_every: int = 500  # epochs between checkpoints (0 = none)
     # Choices the paper's text leaves open that the authors' published answer (the CSV of their
     # repository) and their follow-up code (hybrid_optimal_control_methods) hint at: the second readings
-    # screen (benchmarks/published_readings.py, docs/pinn.md).  The defaults are reading r7's.
-    tf_start: float = 0.0  # tf's initial value as k x the straight-line time |xf - x0|/v (follow-up: 1.25-2);
-    # 0 = ours: softplus(1) x the time to cross the workspace
+    # screen, on the authors' published pair (benchmarks/published.py, docs/pinn.md).  The defaults are its
+    # reading n-D, the one that reproduces that pair: tf_start 1.25, out_scale metres, p_scale 10; the rest
+    # as reading r7.
+    tf_start: float = 1.25  # tf's initial value as k x the straight-line time |xf - x0|/v (follow-up: 1.25-2);
+    # 0 = softplus(1) x the time to cross the workspace (reading r7)
     tf_delay: int = 0  # epochs before tf is trained (follow-up: 500; 0 = from the first epoch)
     tf_lr: float = 0.0  # tf's own Adam learning rate once trained (follow-up: 1e-3); 0 = the networks' lr
-    out_scale: str = "workspace"  # positions x = centre + half-width x net ("workspace", ours) or
-    # centre + net ("metres", as the follow-up's raw outputs)
+    out_scale: str = "metres"  # positions x = centre + net ("metres", as the follow-up's raw outputs) or
+    # centre + half-width x net ("workspace", reading r7)
     in_scale: str = "workspace"  # the start input (x0 - centre)/half-width ("workspace", ours) or x0 ("metres")
-    p_scale: float = 1.0  # co-states = p_scale x the co-state network's output (the CSV's |p| is 0.4-0.7)
+    p_scale: float = 10.0  # co-states = p_scale x the co-state network's output (the CSV's |p| is 0.4-0.7; a
+    # fresh network's output is about 0.04; reading r7: 1)
     value_weights: bool = False  # the follow-up's weighting by value in place of the annealing:
     # r_k = exp(L_k) + 0.5 exp(L_k/1e-4), each clipped at 500; lambda <- 0.8 lambda + 0.2 r/sum(r) each epoch
     residual: str = "time"  # the dynamics residuals in t ((1/tf) dx/dtau - v cos psi, the paper's) or in
