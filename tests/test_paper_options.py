@@ -41,9 +41,9 @@ def test_scaled_outputs_keep_tangent_and_autograd_terms_equal(options):
     fwd, out = paper_terms(prob, model, tau, "tangent")
     ref, _ = paper_terms(prob, model, tau.clone().requires_grad_(True), "autograd")
     for k in ref:
-        assert float(fwd[k]) == pytest.approx(float(ref[k]), rel=1e-10, abs=1e-300), k
+        assert float(fwd[k].detach()) == pytest.approx(float(ref[k].detach()), rel=1e-10, abs=1e-300), k
     if options.get("out_scale") == "metres":  # x = centre + net: a fresh network stays within metres of it
-        assert float(out[0].abs().max()) < 5.0
+        assert float(out[0].detach().abs().max()) < 5.0
 
 
 def test_output_scaling_multiplies_positions_and_costates():
