@@ -70,13 +70,13 @@ def test_tau_residuals_and_huber_loss():
     assert all(torch.equal(plain[k], v) for k, v in reduced(per_point).items())
     in_tau = training_terms(per_point, tf, residual="tau")
     for k in ("L2", "L3", "L4", "L5", "L6"):
-        assert float(in_tau[k]) == pytest.approx(float(plain[k] * tf ** 2), rel=1e-12)
+        assert float(in_tau[k].detach()) == pytest.approx(float((plain[k] * tf ** 2).detach()), rel=1e-12)
     for k in ("L1", "L7", "L8", "L9", "L10"):
         assert torch.equal(in_tau[k], plain[k])
     sq = torch.tensor([0.0, 0.0025, 0.04, 4.0], dtype=torch.float64, requires_grad=True)  # |r| 0, .05, .2, 2
     hub = training_terms({"L3": sq}, tf, loss="huber", delta=0.1)["L3"]
     want = (0.0 + 0.5 * 0.0025 + 0.1 * (0.2 - 0.05) + 0.1 * (2.0 - 0.05)) / 4
-    assert float(hub) == pytest.approx(want, rel=1e-12)
+    assert float(hub.detach()) == pytest.approx(want, rel=1e-12)
     hub.backward()
     assert torch.isfinite(sq.grad).all()  # no NaN from the square root at r = 0
 
