@@ -154,9 +154,10 @@ def check_numbers(args) -> None:
         check_dask(args.dask)
 
 
-def check_resume(store: RunStore, config: dict, resume: bool, any_code: bool = False) -> None:
+def check_resume(store: RunStore, config: dict, resume: bool, code: dict, any_code: bool = False) -> None:
     """UsageError unless ``--out`` is new, or holds a run that ``--resume`` may continue: the same identity
-    (IDENTITY_KEYS), no fewer trials (a run's pairs never shrink) and the same code (or ``any_code``)."""
+    (IDENTITY_KEYS), no fewer trials (a run's pairs never shrink) and the same code as ``code`` (the running
+    code's :func:`mintex.run.provenance.code_identity`), or ``any_code``."""
     out = store.path
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: exists and is not a folder")
@@ -177,7 +178,7 @@ def check_resume(store: RunStore, config: dict, resume: bool, any_code: bool = F
             raise UsageError(f"--resume --trials {config['trials']}: the run in {out} has {old['trials']} trials "
                              "and a run's pairs never shrink; ask for at least as many")
         sessions = old.get("sessions") or []
-        changes = code_changes(sessions[-1]["code"] if sessions else None, config["code"])
+        changes = code_changes(sessions[-1]["code"] if sessions else None, code)
         if changes and not any_code:
             raise UsageError(f"--resume: the code differs from the run's in {out}: {'; '.join(changes)} "
                              "(pass --resume-any-code to continue with rows of both)")
@@ -216,11 +217,12 @@ def resolve(args) -> dict:
         "min_separation": min_sep, "goal": goal, "preset": args.preset, **solver_part,
         "timeout": args.timeout,
         "build_timeout": args.build_timeout, "workers": args.workers, "dask": args.dask,
-        "parallel": bool(args.workers > 1 or args.dask), "out": str(out), "code": code_identity(),
+        "parallel": bool(args.workers > 1 or args.dask), "out": str(out),
     }
     store = RunStore(out)
-    check_resume(store, config, args.resume, args.resume_any_code)
-    return {"config": config, "pairs": pairs, "problem": problem, "presets": presets, "store": store}
+    code = code_identity()
+    check_resume(store, config, args.resume, code, args.resume_any_code)
+    return {"config": config, "pairs": pairs, "problem": problem, "presets": presets, "store": store, "code": code}
 
 
 # ---------------------------------------------------------------------------------------
@@ -255,7 +257,7 @@ def take_folder(r: dict, resume: bool, any_code: bool = False) -> RunLock:
     except OSError as exc:
         raise UsageError(f"--out {r['store'].path}: cannot take the run folder's lock ({exc})") from None
     try:
-        check_resume(r["store"], r["config"], resume, any_code)
+        check_resume(r["store"], r["config"], resume, r["code"], any_code)
     except BaseException:
         lock.release()
         raise
@@ -281,9 +283,11 @@ def main(argv=None) -> int:
         lock.release()
 
 
-def write_run_files(store: RunStore, config: dict, pairs, problem, argv) -> tuple[dict, threading.Thread]:
-    """The run folder before any solve: pairs first, then problem, solvers, config; the environment
-    (machine info imports torch, seconds) is gathered in a thread while the first solves run."""
+def write_run_files(store: RunStore, config: dict, pairs, problem, argv,
+                    code: dict) -> tuple[dict, threading.Thread]:
+    """The run folder before any solve: pairs first, then problem, solvers, config (with this session and its
+    ``code``); the environment (machine info imports torch, seconds) is gathered in a thread while the first
+    solves run."""
     from mintex.run.io import machine_info, package_versions
 
     store.path.mkdir(parents=True, exist_ok=True)
@@ -305,7 +309,7 @@ def write_run_files(store: RunStore, config: dict, pairs, problem, argv) -> tupl
     config["created"] = old.get("created") or time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     config["command"] = old.get("command") or command
     sessions = list(old.get("sessions") or [])
-    sessions.append(new_session(sessions, command, config.pop("code")))
+    sessions.append(new_session(sessions, command, code))
     config["sessions"] = sessions
     store.write_json("config.json", config)
     return environment, env_thread
@@ -326,7 +330,7 @@ def _run(args, r, argv) -> int:
     config, pairs, problem, store = r["config"], r["pairs"], r["problem"], r["store"]
     names = config["solvers"]
     expected = [(n, k) for n in names for k in range(config["solver_repeats"][n])]  # a trial's solves
-    environment, env_thread = write_run_files(store, config, pairs, problem, argv)
+    environment, env_thread = write_run_files(store, config, pairs, problem, argv, r["code"])
     session = config["sessions"][-1]["session"]  # each new row names the session (the code) that made it
     complete, pending = store.load(expected)
     spec = task_spec(store, config, pairs, problem, r["presets"])

@@ -60,11 +60,12 @@ CHANGED = {"problem": lambda v: {**v, "speed": v["speed"] * 2}, "seed": lambda v
 def test_every_identity_key_refuses_resume(key, finished, field):
     assert set(CHANGED) == set(compare.IDENTITY_KEYS)  # a new key needs its case here
     args = compare.build_parser().parse_args([*base_args(field, finished), "--resume"])
-    config = compare.resolve(args)["config"]
-    compare.check_resume(RunStore(finished), config, True)  # unchanged: resumes
+    r = compare.resolve(args)
+    config, code = r["config"], r["code"]
+    compare.check_resume(RunStore(finished), config, True, code)  # unchanged: resumes
     config[key] = CHANGED[key](config[key])
     with pytest.raises(UsageError, match=f"{key} differs"):
-        compare.check_resume(RunStore(finished), config, True)
+        compare.check_resume(RunStore(finished), config, True, code)
 
 
 def test_resume_under_other_code_refuses_unless_allowed(finished, field, monkeypatch, capsys, tmp_path):

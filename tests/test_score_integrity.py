@@ -84,7 +84,7 @@ def test_box_excursion_boundary_and_the_best_rule(out, feasible):
     ev = evaluate(prob, traj)
     assert ev.sample_excursion == pytest.approx(out, rel=1e-6)
     assert ev.feasible is feasible
-    assert not ev.best_eligible and not may_set_best(ev)  # out of the box by far more than 1e-6 x 30 m
+    assert not ev.best_eligible and not may_set_best(ev.to_dict())  # out of the box by far more than 1e-6 x 30 m
     on_wall = evaluate(prob, Trajectory(t, np.c_[x[:, 0], np.full(n, -15.0)], np.zeros(n)))
     assert on_wall.sample_excursion == 0.0 and on_wall.best_eligible
 

@@ -124,12 +124,6 @@ def trajectory_cost(problem: Problem, traj: Trajectory) -> float:
     return float(np.sum(wq * running_cost(problem, xq[:, 0], xq[:, 1], tq)))
 
 
-def paper_cost(problem: Problem, traj: Trajectory) -> float:
-    """The paper's right Riemann sum on a trajectory's own points."""
-    c = running_cost(problem, traj.x[1:, 0], traj.x[1:, 1], traj.t[1:])
-    return float(np.sum(np.diff(traj.t) * c))
-
-
 def paper_cost_flown(problem: Problem, flown: np.ndarray) -> float:
     """The paper's right Riemann sum on the replayed path sampled at N_RESIDUAL_POINTS uniform times
     (``flown``: (N, 3) of t, x1, x2): one grid for every solver, whatever its own sampling."""
@@ -273,7 +267,9 @@ def evaluate(problem: Problem, traj: Trajectory | None, miss_tol: float | None =
     ev = _blank(problem, miss_tol)
     if traj is None or traj.check() is not None:
         return ev
-    _flight(problem, traj, ev)
+    sol = _flight(problem, traj, ev)
+    if sol is not None:
+        ev.cost_paper = paper_cost_flown(problem, _sampled(sol, traj.tf, N_RESIDUAL_POINTS))
     ev.residuals, ev.costate_source = residuals(problem, traj)
     return ev
 
@@ -283,14 +279,13 @@ def _blank(problem: Problem, miss_tol: float | None) -> Evaluation:
     return Evaluation(miss_tol=miss_tolerance(problem.workspace) if miss_tol is None else float(miss_tol))
 
 
-def _flight(problem: Problem, traj: Trajectory, ev: Evaluation) -> None:
-    """Fill ``ev``'s cost, replay, flown cost, excursion and feasibility (``ev.miss_tol`` set)."""
+def _flight(problem: Problem, traj: Trajectory, ev: Evaluation):
+    """Fill ``ev``'s cost, replay, flown cost, excursion and feasibility (``ev.miss_tol`` set); returns the
+    replay's dense solution (None where the integration failed)."""
     ev.tf = traj.tf
     ev.cost = trajectory_cost(problem, traj)
     ev.terminal_miss, ev.replay_cost, sol = _flown(problem, traj, dense=True)
     replayed = None if sol is None else _sampled(sol, traj.tf, 2048)
-    if sol is not None:
-        ev.cost_paper = paper_cost_flown(problem, _sampled(sol, traj.tf, N_RESIDUAL_POINTS))
     if replayed is not None and np.isfinite(ev.replay_cost):
         ev.flown_cost = ev.replay_cost + completion_cost(problem, replayed[-1, 1:], traj.tf)
     dense = _monotone(traj.t, traj.x)(np.linspace(0.0, traj.tf, 2048))
@@ -303,10 +298,11 @@ def _flight(problem: Problem, traj: Trajectory, ev: Evaluation) -> None:
                        and (ev.workspace_excursion <= ev.miss_tol or not problem.box_constraint))
     ev.best_eligible = ev.feasible and (not problem.box_constraint
                                         or ev.sample_excursion <= BEST_EXCURSION * length_scale(problem.workspace))
+    return sol
 
 
 def replay_check(problem: Problem, traj: Trajectory | None, miss_tol: float | None = None) -> Evaluation:
-    """:func:`evaluate` without the residuals (they stay NaN): the feasibility
+    """:func:`evaluate` without the residuals and the paper's cost (they stay NaN): the feasibility
     and credited cost of an answer, for a solver choosing among its own answers (one past the scoring budget
     is infeasible)."""
     ev = _blank(problem, miss_tol)
@@ -348,13 +344,13 @@ def credited_cost(cost, flown_cost):
     return float(np.fmax(cost, flown_cost)) if np.isfinite(cost) and np.isfinite(flown_cost) else float("nan")
 
 
-def may_set_best(row) -> bool:
-    """Whether a result row (or an :class:`Evaluation`) may set a trial's best: ok, feasible and best-eligible
-    (:data:`BEST_EXCURSION`).  A row scored before that rule has no ``best_eligible``: its feasibility stands."""
-    get = row.get if isinstance(row, dict) else (lambda k, d=None: getattr(row, k, d))
-    if get("status", "ok") != "ok" or not get("feasible"):
+def may_set_best(row: dict) -> bool:
+    """Whether a result row (or an :meth:`Evaluation.to_dict`) may set a trial's best: ok, feasible and
+    best-eligible (:data:`BEST_EXCURSION`).  A row scored before that rule has no ``best_eligible``: its
+    feasibility stands."""
+    if row.get("status", "ok") != "ok" or not row.get("feasible"):
         return False
-    eligible = get("best_eligible")
+    eligible = row.get("best_eligible")
     return True if eligible is None else bool(eligible)
 
 

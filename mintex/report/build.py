@@ -45,7 +45,6 @@ from mintex.report.tables import (  # noqa: F401 - the tables' names stay import
 )
 from mintex.run.cli import ArgumentParser, UsageError, run_main
 from mintex.run.provenance import session_summary
-from mintex.run.rows import skip_note
 from mintex.run.runstore import RunStore, file_label
 from mintex.run.solvers import attribute
 
@@ -218,8 +217,7 @@ def make_report(run, out=None, figures: bool = True) -> Path:
     tables += run_tables(out, store, config, problem, rows, solvers)
     mode = success.mode_suffix(run_box_constraint(store))
     figs = [(png, f"{desc} {mode}") for png, desc in make_figures(store, rows, solvers, out)] if figures else []
-    notes = [skip_note([r for r in rows if r["solver"] == s]) for s in solvers]
-    summary = summary_table(rows, solvers, mode[1:-1]).assign(note=notes)
+    summary = summary_table(rows, solvers, mode[1:-1])
     write_index(out, store, config, rows, summary, tables, figs)
     return out
 

@@ -120,7 +120,8 @@ SUMMARY_DELTA = 1e-3  # "within 1e-3 of the best": the summary's accuracy column
 def summary_table(rows: list[dict], solvers: list[str], problem: str) -> pd.DataFrame:
     """The report's opening table, one row per solver: success (ok and feasible, of the attempted rows: skipped
     ones left out), how many of those are within SUMMARY_DELTA of the trial's best, the median solve CPU
-    seconds and the median delta of the successes, and the problem the run is about."""
+    seconds and the median delta of the successes, the problem the run is about, and ``note``: its skipped rows
+    (:func:`mintex.run.rows.skip_note`; skipped rows are no failures)."""
     out = []
     for s in solvers:
         mine = [r for r in rows if r["solver"] == s and not r.get("skipped")]
@@ -129,7 +130,8 @@ def summary_table(rows: list[dict], solvers: list[str], problem: str) -> pd.Data
         out.append({"solver": s, "success": f"{len(good)}/{len(mine)}",
                     f"within {SUMMARY_DELTA:g}": f"{len(close)}/{len(mine)}",
                     "CPU median (s)": median(r.get("cpu_s") for r in mine if r["status"] == "ok"),
-                    "δ median": median(r["delta"] for r in good), "problem": problem})
+                    "δ median": median(r["delta"] for r in good), "problem": problem,
+                    "note": skip_note([r for r in rows if r["solver"] == s])})
     return pd.DataFrame(out)
 
 
