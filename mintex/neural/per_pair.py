@@ -61,8 +61,8 @@ class PinnSolver(_PerPairNetwork):
     order, plot_rank = 4, 2  # ranks: see mintex.run.solvers.Solver
     presets = ("fast", "paper", "smoke")
     description = ("PINN trained per pair on the PMP conditions L1-L10, every parameter by that loss "
-                   "(fast: ours; paper: our reading of the seed paper's recipe, with annealing, that reproduces the "
-                   "authors' published pair)")
+                   "(fast: ours; paper: our reading of the seed paper's recipe, with annealing, that reproduces "
+                   "the authors' published pair)")
 
 
 @register
