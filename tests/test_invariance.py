@@ -77,16 +77,14 @@ def test_units_a_power_of_two_apart_give_the_paper_problem_bit_for_bit(i, j, m, 
 
 @FAST
 @given(fields, factors, factors, factors)
-def test_the_copy_is_within_sqrt2_of_the_paper_scales_and_copying_again_changes_nothing(field, k, tau, r):
+def test_the_copy_is_at_the_paper_scales_and_copying_again_changes_nothing(field, k, tau, r):
     prob = rescaled(problem_on(field), k, tau, r)
     copy, scale = nondimensional(prob)
     for value, paper in ((length_scale(copy.workspace), PAPER_LENGTH), (time_scale(copy), PAPER_TIME),
                          (rate_scale(copy), PAPER_RATE)):
-        assert 2 ** -0.5 <= value / paper < 2 ** 0.5 * (1 + 1e-12)
+        assert value / paper == pytest.approx(1.0, abs=1e-12)
     again, scale2 = nondimensional(copy)
     assert again is copy and scale2.identity
-    for s in (scale.length, scale.time, scale.rate):
-        assert math.frexp(s)[0] == 0.5  # a power of two: every factor is exact
 
 
 @FAST
@@ -299,6 +297,31 @@ def test_collocation_static(seed, transform):
 @example(Symmetry(1e-2, mirror=True))
 def test_collocation_time_varying(transform):
     check_invariant("collocation", PAPER_TV, transform)
+
+
+def start_costs(prob):
+    out = solvers.get("collocation")(prob).run(prob)  # the default preset: every start, not the first
+    return {s["start"]: (s["converged"], s["cost"]) for s in out.info["starts"]}, score(prob, out).cost
+
+
+@pytest.mark.parametrize("field", ["paper-static", "paper-time-varying"])
+def test_collocation_lands_every_start_alike_in_any_units(field):
+    """Each multi-start lands on the same extremal at x100 and x0.01 (lengths and speed together), not
+    only the cheapest: the copy the solver sees is the same numbers, so no tolerance or start of Ipopt's
+    can tell the units apart.  (With copies a power of two near the paper's scales, x0.01 was solved at
+    x1.28: its bend-0.3 start fell to 6.16 instead of 5.73 here, and the fast preset, which stops at the
+    first start, could not see it.)  A start that wanders for ~200 iterations (here the static field's
+    straight line) can end either side of Ipopt's iteration limit on rounding alone, so starts are compared
+    where both converge."""
+    prob = paper_problem(field).with_endpoints((-10.0, -10.0), (10.0, 8.0))
+    base, j0 = start_costs(prob)
+    for s in (1e2, 1e-2):
+        starts, j = start_costs(rescaled(prob, s))
+        assert j == pytest.approx(j0, rel=REL)
+        assert starts.keys() == base.keys()
+        for label, (ok, cost) in starts.items():
+            if ok and base[label][0]:  # converged in both units: the same extremal
+                assert cost == pytest.approx(base[label][1], rel=1e-6), (s, label)
 
 
 @settings(max_examples=1, **SOLVES)

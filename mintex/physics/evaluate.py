@@ -46,7 +46,7 @@ MISS_TOL_DIVISOR = 600
 # grown box would otherwise define everyone's delta.  Exact answers keep their samples in the box to round-off.
 BEST_EXCURSION = 1e-6
 # rtol of the replay and of the co-state recovery (DOP853), and their atol in the paper's units: scaled by the
-# problem's power-of-two units (mintex.physics.scaling.units), so exactly this on the paper's problems.
+# problem's units (mintex.physics.scaling.units), so exactly this on the paper's problems.
 ODE_TOL = 1e-10
 # Scoring's budget: right-hand-side evaluations per integration (the replay, the co-state recovery).  A smooth
 # answer takes a few thousand (about 6,400 at 201 samples on the paper field); an answer that needs more is

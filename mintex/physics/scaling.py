@@ -1,10 +1,12 @@
 """Units and symmetries of a problem: the copy every solver works on, and the transformations
 that leave the answer unchanged.
 
-**Units.**  :func:`nondimensional` rescales a problem by powers of two (:func:`units`) so that its
-length, time and running-cost scales lie within a factor sqrt(2) of the paper's (L = 30 m, T = 3 s,
-R = 1), where the solvers' tolerances were tuned; powers of two are exact, so the paper's problems
-are solved as given and :meth:`Scale.to_physical` maps an answer back exactly.
+**Units.**  :func:`nondimensional` rescales a problem (:func:`units`) so that its length, time and
+running-cost scales are the paper's (L = 30 m, T = 3 s, R = 1), where the solvers' tolerances were
+tuned.  The factors are the exact ratios, not a nearby power of two: every solver then sees the same
+numbers (to rounding) in any units, so a solver whose tolerances or starts are absolute (Ipopt's are)
+still answers alike; a copy within 1e-12 of the paper's scales is solved as given, so the paper's
+problems (and problems a power of two away, bit for bit) are unchanged.
 **Symmetries** (the metamorphic tests): :func:`rescaled`, :func:`rotated`, :func:`reflected`,
 :func:`reversed_endpoints` and :func:`shifted`, composed by :class:`Symmetry`.
 
@@ -26,7 +28,7 @@ from mintex.problem.trajectory import SolverOutput, Trajectory
 PAPER_LENGTH = 30.0
 PAPER_TIME = 3.0
 PAPER_RATE = 1.0
-_SQRT_HALF = math.sqrt(0.5)
+SNAP = 1e-12  # a factor within this of 1 is 1: the copy of a copy is itself
 
 
 def length_scale(workspace) -> float:
@@ -45,13 +47,11 @@ def rate_scale(problem: Problem) -> float:
     return problem.lam + problem.field.lower_bound()
 
 
-def power_of_two_near(ratio: float) -> float:
-    """2^k with ratio / 2^k in [1/sqrt 2, sqrt 2).  Decided on the mantissa of ``ratio`` alone, so
-    ``power_of_two_near(ratio / power_of_two_near(ratio))`` is exactly 1."""
+def factor(ratio: float) -> float:
+    """``ratio``, or exactly 1 when it is within :data:`SNAP` of 1 (so copying a copy changes nothing)."""
     if not (math.isfinite(ratio) and ratio > 0):
         raise ValueError(f"scale ratio {ratio!r}: must be a finite positive number")
-    m, e = math.frexp(ratio)  # ratio = m 2^e, 0.5 <= m < 1
-    return math.ldexp(1.0, e if m >= _SQRT_HALF else e - 1)
+    return 1.0 if abs(ratio - 1.0) <= SNAP else ratio
 
 
 @dataclass(frozen=True)
@@ -88,15 +88,15 @@ class Scale:
 
 
 def units(problem: Problem) -> Scale:
-    """The power-of-two factors between the problem's units and units near the paper's (exactly 1
-    for the paper's problems): what :func:`nondimensional` divides by."""
-    return Scale(power_of_two_near(length_scale(problem.workspace) / PAPER_LENGTH),
-                 power_of_two_near(time_scale(problem) / PAPER_TIME),
-                 power_of_two_near(rate_scale(problem) / PAPER_RATE))
+    """The factors between the problem's units and the paper's (exactly 1 for the paper's problems):
+    what :func:`nondimensional` divides by."""
+    return Scale(factor(length_scale(problem.workspace) / PAPER_LENGTH),
+                 factor(time_scale(problem) / PAPER_TIME),
+                 factor(rate_scale(problem) / PAPER_RATE))
 
 
 def nondimensional(problem: Problem) -> tuple[Problem, Scale]:
-    """The problem in units close to the paper's (see module docstring) and the factors that map
+    """The problem in the paper's units (see module docstring) and the factors that map
     its answer back; ``problem`` itself and ``Scale()`` when the factors are 1."""
     scale = units(problem)
     if scale.identity:

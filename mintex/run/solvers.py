@@ -58,8 +58,8 @@ class Solver:
             def solve(self, problem) -> SolverOutput: ...   # one endpoint pair
 
     The construction is the one-time build (timed as ``build_time_s``); ``solve`` is the timed solve of
-    one endpoint pair of the same field.  Both see the problem in units close to the paper's
-    (:func:`mintex.physics.scaling.nondimensional`: power-of-two factors, exactly 1 on the paper's problems) and
+    one endpoint pair of the same field.  Both see the problem in the paper's units
+    (:func:`mintex.physics.scaling.nondimensional`: the exact ratios to the paper's scales, 1 on the paper's problems) and
     the answer is mapped back to the caller's units, however the solver is called; conditioned networks,
     and any solver with ``nondimensional = False`` (``shooting-gekko``), see the problem as given.
     Solvers never score themselves (:mod:`mintex.physics.evaluate` does); runners call :meth:`run`."""
