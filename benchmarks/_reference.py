@@ -122,7 +122,8 @@ def reference_results(name: str, base, starts, goals, timeout: float, cache_path
             if worker is None:
                 worker = SolverWorker(name, prob, None, {}, build_timeout=build_timeout)
                 if not worker.start():
-                    build_error = f"{name}: build failed: {worker.build_error}"
+                    why = f" ({worker.build_exception})" if worker.build_exception else ""
+                    build_error = f"{name}: build failed: {worker.build_error}{why}"
                     if exit_on_build_error:
                         raise SystemExit(build_error)
                     print(f"  {build_error}", flush=True)

@@ -189,6 +189,7 @@ def check_resume(store: RunStore, config: dict, resume: bool, code: dict, any_co
 def resolve(args) -> dict:
     """Validate every option and return the run configuration (raises UsageError)."""
     from mintex.problem.pairs import default_min_separation
+    from mintex.problem.spec import MISS_TOL_DIVISOR, min_pair_distance
 
     check_numbers(args)
     if args.min_separation is not None and not (np.isfinite(args.min_separation) and args.min_separation >= 0):
@@ -197,11 +198,16 @@ def resolve(args) -> dict:
     if args.box_constraint is not None:
         problem = problem.with_box_constraint(args.box_constraint == "true")
     min_sep = default_min_separation(problem.workspace) if args.min_separation is None else args.min_separation
+    least = min_pair_distance(problem.workspace)
+    if not min_sep > least:
+        raise UsageError(f"--min-separation {min_sep:g}: must exceed {least:.3g} m, the least distance between "
+                         f"start and goal the problem accepts (the workspace's longer side / {MISS_TOL_DIVISOR})")
     goal = None
     if args.goal is not None:
         goal = [float(v) for v in args.goal]
-        try:
-            problem.with_endpoints(problem.start if list(problem.start) != goal else problem.goal, goal)
+        try:  # the goal checked with whichever of the file's endpoints lies farther from it
+            far = max((problem.start, problem.goal), key=lambda p: float(np.hypot(p[0] - goal[0], p[1] - goal[1])))
+            problem.with_endpoints(far, goal)
         except ProblemError as exc:
             raise UsageError(f"--goal: {exc}") from None
     try:

@@ -67,7 +67,7 @@ def run_solver(cls, problem: Problem, preset, options, timeout=None):
     except OptionError as exc:
         raise UsageError(f"--option: {exc}") from None
     except Exception as exc:  # noqa: BLE001 - a build failure is a failed solve
-        return SolverOutput.failed(f"build failed: {type(exc).__name__}: {exc}"), 0.0, 0.0
+        return SolverOutput.crashed(exc, "build"), 0.0, 0.0
     build = time.perf_counter() - t0
     t0 = time.perf_counter()
     out = solver.run(problem)
@@ -117,6 +117,9 @@ def main(argv=None) -> int:
     if args.miss_tol is not None and not (math.isfinite(args.miss_tol) and args.miss_tol > 0):
         raise UsageError(f"--miss-tol {args.miss_tol}: must be a finite number > 0")
     problem = load_problem(args.problem)
+    if args.miss_tol is not None and not args.miss_tol < problem.distance:
+        raise UsageError(f"--miss-tol {args.miss_tol:g}: must be below the pair's distance "
+                         f"({problem.distance:.3g} m), or a path of zero length would count as arriving")
     options = parse_options(args.option)
     if args.checkpoint:
         options["checkpoint"] = args.checkpoint

@@ -173,10 +173,12 @@ def test_hang_crash_die_skip_become_rows_and_run_goes_on(tmp_path, uniform):
         assert rows[t, "fake-hang"]["status"] == "timeout"
         assert rows[t, "fake-hang"]["wall_time_s"] >= 1.4
         crash = rows[t, "fake-crash"]
-        assert crash["status"] == "failed" and "raised on purpose" in crash["message"]
+        assert crash["status"] == "failed" and crash["message"].startswith("solve crashed: RuntimeError raised in")
+        assert "raised on purpose" in crash["error"] and "raised on purpose" not in crash["message"]
         assert crash["cpu_s"] is not None  # Solver.run timed the solve that raised
         assert rows[t, "fake-die"]["status"] == "failed" and "died" in rows[t, "fake-die"]["message"]
-        assert "build failed" in rows[t, "fake-buildfail"]["message"]
+        assert rows[t, "fake-buildfail"]["message"].startswith("build crashed: RuntimeError raised in")
+        assert rows[t, "fake-buildfail"]["error"].startswith("RuntimeError")
         skip = rows[t, "fake-static"]
         assert skip["status"] == "failed" and skip["skipped"] and skip["message"].startswith("skipped:")
         for s in ("fake-hang", "fake-die", "fake-buildfail", "fake-static"):  # no solve finished: no CPU time
@@ -350,6 +352,7 @@ def test_parallel_rows_equal_serial(tmp_path, uniform, fake_run, mode):
     ["--preset", "huge"], ["--timeout", "-1"], ["--workers", "0"], ["--dask", "local:zero"],
     ["--workers", "2", "--dask", "local:2"], ["--field", "no-such-field"], ["--field", "missing.json"],
     ["--field", "BADJSON"], ["--field", "BADFIELD"], ["--goal", "99", "0"], ["--min-separation", "1000"],
+    ["--min-separation", "0.05"],  # pairs may not come closer than the spec's least distance
     ["--option", "fake-line"], ["--option", "other.k=1"], ["--seed", "-1"], ["--paper-baseline", "fake-arc"],
     ["--bogus"], ["--exclude", "nope"], ["--solvers", "fake-line", "--exclude", "fake-arc"],
     ["--solvers", "collocation", "--option", "collocation.nodes=3"],  # checked before any build

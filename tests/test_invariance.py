@@ -6,7 +6,6 @@ many hypothesis-drawn fields; the classical solvers are checked on a few drawn a
 the local / trained solvers' spread: ``make bench-invariance``)."""
 
 import dataclasses
-import math
 from functools import lru_cache
 
 import numpy as np

@@ -73,7 +73,11 @@ BAD = [
     (lambda o: o.update(start=[1.0]), "start = [1.0]: expected a list of 2 numbers"),
     (lambda o: o.update(start=[20.0, 0.0]), "start = [20.0, 0.0]: outside the workspace"),
     (lambda o: o.update(goal=[0.0, -16.0]), "goal = [0.0, -16.0]: outside the workspace"),
-    (lambda o: o.update(goal=[-10.0, -10.0]), "goal = [-10.0, -10.0]: equals start"),
+    (lambda o: o.update(goal=[-10.0, -10.0]), "goal = [-10.0, -10.0]: 0 m from start [-10.0, -10.0]"),
+    # the degenerate pair: not farther apart than the default miss tolerance (30 m / 600), one rule for all
+    (lambda o: o.update(start=[-10.0, 1.0], goal=[-10.0, 1.0000001]),
+     "not farther than the workspace's longer side"),
+    (lambda o: o.update(start=[-10.0, 1.0], goal=[-10.0, 1.0499]), "/ 600 = 0.05 m (the default miss tolerance)"),
     (lambda o: o["field"]["rbf"][0].update(Lambda=[[1, 0.5], [0.2, 1]]), "field.rbf[0].Lambda"),
     (lambda o: o["field"]["rbf"][0].update(Lambda=[[1, 0], [0, -1]]), "must be positive definite"),
     (lambda o: o["field"]["rbf"][0].update(a0=-5.0), "field can go negative"),

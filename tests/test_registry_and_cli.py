@@ -92,6 +92,8 @@ def test_solve_cli_timeout_kills_and_exits_1(tmp_path):
     (["{good}", "--solver", "straight-line", "--preset", "turbo"], "--preset 'turbo'"),
     (["{good}", "--solver", "straight-line", "--timeout", "-1"], "--timeout -1.0: must be > 0"),
     (["{good}", "--solver", "straight-line", "--miss-tol", "inf"], "--miss-tol inf: must be a finite number > 0"),
+    (["{good}", "--solver", "straight-line", "--miss-tol", "10"],
+     "--miss-tol 10: must be below the pair's distance"),
     (["{good}", "--solver", "straight-line", "--bogus"], "unrecognized arguments: --bogus"),
     (["{neg}", "--solver", "straight-line"], "speed = -1.0: must be > 0"),
     (["{good}", "--solver", "collocation", "--option", "nodes=3"], "--option: option 'nodes': unknown"),
@@ -125,7 +127,11 @@ def test_run_turns_an_exception_into_a_failed_output():
             raise RuntimeError("boom")
 
     out = Raises(TINY).run(TINY)
-    assert out.status == "failed" and "RuntimeError: boom" in out.message and "cpu_s" in out.info
+    assert out.status == "failed" and "cpu_s" in out.info
+    # the message names the type and the place, never the raw text; the text and traceback stay in info
+    assert out.message.startswith("solve crashed: RuntimeError raised in test_registry_and_cli.py:")
+    assert "boom" not in out.message and out.info["error"] == "RuntimeError: boom"
+    assert "boom" in out.info["traceback"]
 
 
 def test_solver_metadata_is_class_attributes_not_name_lists():

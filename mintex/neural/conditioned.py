@@ -193,7 +193,7 @@ class _Conditioned(Solver):
             traj = answer(model, problem, problem.x0[None], problem.xf[None], self.cfg)[0]
             query = time.perf_counter() - t0
         except Exception as exc:  # noqa: BLE001 - a solver reports failures, it does not raise
-            return SolverOutput.failed(f"{type(exc).__name__}: {exc}")
+            return SolverOutput.crashed(exc)
         out_info = {"query_time_s": query, "train_time_s": info.get("train_time_s"),
                     "trained_for_this_goal": trained_now}
         if "checkpoint" in info:

@@ -39,7 +39,7 @@ from mintex.methods.shooting.newton import polish
 from mintex.methods.shooting.ode import HeadingODE
 from mintex.methods.shooting.wall_seeded import WallOptions, wall_polish
 from mintex.neural.pinn.keep import trained
-from mintex.physics.evaluate import replay_check, wall_clearance
+from mintex.physics.evaluate import box_tolerance, replay_check, wall_clearance
 from mintex.physics.pmp import analytic_costate
 from mintex.problem import threat
 from mintex.problem.spec import Problem
@@ -233,8 +233,9 @@ class PinnShooting(Solver):
         if traj is not None:
             clearance = wall_clearance(problem.workspace, traj.x)
             rec["wall_clearance"] = clearance
-            # In the box, up to 1e-6 m (as shooting-scipy), where the box constrains the problem.
-            if o.stay_in_workspace and problem.box_constraint and not clearance >= -1e-6:
+            # In the box, up to the evaluator's box_tolerance (as shooting-scipy), where the box constrains.
+            tol = box_tolerance(problem.workspace)
+            if o.stay_in_workspace and problem.box_constraint and not clearance >= -tol:
                 traj, why = None, f"the extremal leaves the workspace by {-clearance:.3g} m"
         cost = float("nan")
         if traj is not None:

@@ -126,7 +126,7 @@ class PonnSolver(Solver):
 
     def solve(self, problem: Problem) -> SolverOutput:
         from mintex.neural import ponn_core as core
-        from mintex.physics.evaluate import wall_clearance
+        from mintex.physics.evaluate import box_tolerance, wall_clearance
 
         cfg = self.cfg
         rec = CheckpointRecorder(cfg.checkpoints)
@@ -140,7 +140,7 @@ class PonnSolver(Solver):
             if run["converged"]:
                 traj = self._trajectory(res, theta)
                 run["clearance"] = wall_clearance(problem.workspace, traj.x)
-                run["kept"] = not (problem.box_constraint and run["clearance"] < -1e-6)
+                run["kept"] = not (problem.box_constraint and run["clearance"] < -box_tolerance(problem.workspace))
                 if run["kept"] and (best is None or run["cost"] < best[0]["cost"]):
                     best = (run, traj)
             runs.append(run)

@@ -3,7 +3,8 @@
 :func:`evaluate` (a :class:`~mintex.problem.trajectory.Trajectory`) and :func:`score` (a solver's output) give
 an :class:`Evaluation`: ``cost`` on the solver's own trajectory, the paper's ``cost_paper`` (its right Riemann
 sum on one 512-point grid of the replayed path), the
-replay's ``terminal_miss``, ``replay_cost`` and ``flown_cost``, ``workspace_excursion``, ``feasible``
+replay's ``terminal_miss``, ``replay_cost`` and ``flown_cost`` (the heading flown by quadrature:
+:mod:`mintex.physics.flight`), ``workspace_excursion``, ``feasible``
 (the miss, and the excursion when the box constrains the problem, within ``miss_tol``, default
 :func:`miss_tolerance`) and the unweighted residuals L1-L9 (missing
 co-states recovered: :func:`recover_costates`).  Every delta is computed on the credited cost
@@ -21,6 +22,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline, PchipInterpolator, make_interp_spline
 
+from mintex.physics import flight
 from mintex.physics.pmp import (
     analytic_costate,
     box_excursion,
@@ -28,18 +30,16 @@ from mintex.physics.pmp import (
     hamiltonian_rate,
     interval_rule,
     segment_exposure,
-    velocity,
 )
 from mintex.physics.residuals import LOSS_NAMES, hamiltonian, residual_terms
-from mintex.physics.scaling import length_scale, units
+from mintex.physics.scaling import length_scale, rate_scale, time_scale, units
 from mintex.problem import threat
-from mintex.problem.spec import Problem
+from mintex.problem.spec import MISS_TOL_DIVISOR, Problem
 from mintex.problem.trajectory import SolverOutput, Trajectory
 
 N_RESIDUAL_POINTS = 512  # the paper's collocation count
-# A replayed path ending farther than side / MISS_TOL_DIVISOR from the goal (or leaving the box by more)
-# is infeasible: 0.05 m on the paper's 30 m workspace, the same fraction on any other.
-MISS_TOL_DIVISOR = 600
+# A replayed path ending farther than side / MISS_TOL_DIVISOR (mintex.problem.spec) from the goal (or leaving
+# the box by more) is infeasible: 0.05 m on the paper's 30 m workspace, the same fraction on any other.
 # An answer whose own samples leave a constraining box by more than this fraction of its longer side may still
 # be feasible (the miss tolerance bounds its excursion), but it cannot set a trial's best (:func:`may_set_best`):
 # a path allowed out of the box by up to the tolerance is cheaper than the box's optimum, so a solver solving a
@@ -48,15 +48,16 @@ BEST_EXCURSION = 1e-6
 # rtol of the replay and of the co-state recovery (DOP853), and their atol in the paper's units: scaled by the
 # problem's units (mintex.physics.scaling.units), so exactly this on the paper's problems.
 ODE_TOL = 1e-10
-# Scoring's budget: right-hand-side evaluations per integration (the replay, the co-state recovery).  A smooth
-# answer takes a few thousand (about 6,400 at 201 samples on the paper field); an answer that needs more is
-# pathological, and scoring it would stall the run: it fails instead (ScoringBudgetExceeded).  A count, not a
-# clock, so that the same answer fails on every machine.
+# Scoring's budget: quadrature nodes of the replay (a smooth answer of 201 samples takes about 3,200 on the
+# paper field) and right-hand-side evaluations of the co-state recovery (a few thousand).  An answer that needs
+# more is pathological, and scoring it would stall the run: it fails instead (ScoringBudgetExceeded).  A count,
+# not a clock, so that the same answer fails on every machine.
+MAX_FLIGHT_NODES = 4_000_000
 MAX_RHS_CALLS = 400_000
 
 
 class ScoringBudgetExceeded(RuntimeError):
-    """An integration of the evaluator took more than MAX_RHS_CALLS right-hand-side evaluations."""
+    """The replay took more than MAX_FLIGHT_NODES nodes, or the co-state recovery more than MAX_RHS_CALLS."""
 
 
 def _budgeted(rhs, what: str):
@@ -149,27 +150,24 @@ def replay(problem: Problem, traj: Trajectory, dense: int = 0):
 
 
 def _flown(problem: Problem, traj: Trajectory, dense: bool):
-    """(terminal_miss, replay_cost, the integration's dense solution or None) of the flown heading."""
+    """(terminal_miss, replay_cost, the flight or None) of the flown heading (:func:`flight.fly`)."""
     psi = _monotone(traj.t, np.unwrap(traj.psi))
-    v, tf = problem.speed, traj.tf
-
-    def rhs(t, y):
-        h = psi(t)
-        return [*velocity(v, h), running_cost(problem, y[0], y[1], t)]
-
-    sol = solve_ivp(_budgeted(rhs, "replay"), (0.0, tf), [*problem.start, 0.0], method="DOP853",
-                    rtol=ODE_TOL, atol=ODE_TOL * _state_units(problem), dense_output=dense)
-    if not sol.success:
+    try:
+        fl = flight.fly(problem, psi, traj.t, MAX_FLIGHT_NODES, flight.REL_TOL * length_scale(problem.workspace),
+                        flight.REL_TOL * time_scale(problem) * rate_scale(problem))
+    except flight.BudgetExceeded:
+        raise ScoringBudgetExceeded(f"the replay took more than {MAX_FLIGHT_NODES} quadrature nodes: "
+                                    "not scored") from None
+    if not (np.all(np.isfinite(fl.end)) and np.isfinite(fl.cost)):
         return float("nan"), float("nan"), None
-    end = sol.y[:, -1]
-    miss = float(np.hypot(end[0] - problem.goal[0], end[1] - problem.goal[1]))
-    return miss, float(end[2]), sol.sol if dense else None
+    miss = float(np.hypot(fl.end[0] - problem.goal[0], fl.end[1] - problem.goal[1]))
+    return miss, fl.cost, fl if dense else None
 
 
-def _sampled(sol, tf: float, n: int) -> np.ndarray:
+def _sampled(fl, tf: float, n: int) -> np.ndarray:
     """(n, 3) of t, x1, x2: the flown path at n uniform times."""
     ts = np.linspace(0.0, tf, n)
-    return np.column_stack([ts, sol(ts)[:2].T])
+    return np.column_stack([ts, fl.positions(ts)])
 
 
 def completion_cost(problem: Problem, end, t_end: float) -> float:
@@ -180,6 +178,14 @@ def completion_cost(problem: Problem, end, t_end: float) -> float:
 def workspace_excursion(problem: Problem, points: np.ndarray) -> float:
     """Largest distance of the (k, 2) points outside the workspace box (0 when all are inside)."""
     return float(box_excursion(problem.workspace, points[:, 0], points[:, 1])) if points.size else 0.0
+
+
+def box_tolerance(workspace) -> float:
+    """How far [m] a path's own samples may leave a constraining box and still count as inside it:
+    BEST_EXCURSION x the longer side (3e-5 m on the paper's 30 m).  One rule for the evaluator's
+    ``best_eligible`` and for every solver's own in-box check (a path that rides a wall, or a pair on one
+    wall, keeps its extremal although round-off puts it a few micrometres outside)."""
+    return BEST_EXCURSION * length_scale(workspace)
 
 
 def wall_clearance(workspace, points: np.ndarray) -> float:
@@ -297,7 +303,7 @@ def _flight(problem: Problem, traj: Trajectory, ev: Evaluation):
     ev.feasible = bool(np.isfinite(ev.terminal_miss) and ev.terminal_miss <= ev.miss_tol
                        and (ev.workspace_excursion <= ev.miss_tol or not problem.box_constraint))
     ev.best_eligible = ev.feasible and (not problem.box_constraint
-                                        or ev.sample_excursion <= BEST_EXCURSION * length_scale(problem.workspace))
+                                        or ev.sample_excursion <= box_tolerance(problem.workspace))
     return sol
 
 

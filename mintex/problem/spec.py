@@ -41,6 +41,10 @@ MAX_PEAKS = 100
 # workspace grown by this fraction of its longer side on every side (7.5 m on the paper's 30 m box:
 # the measured unconstrained optima of the paper's pairs leave the box by at most 3 m).
 DOMAIN_MARGIN = 0.25
+# The default miss tolerance is the workspace's longer side / MISS_TOL_DIVISOR (0.05 m on the paper's 30 m).
+# A goal that close to the start is a degenerate pair (the path of zero length already arrives, tf -> 0), so
+# the spec refuses start and goal closer than that: one rule for every solver and the evaluator.
+MISS_TOL_DIVISOR = 600
 
 
 class ProblemError(ValueError):
@@ -250,8 +254,12 @@ class Problem:
             for i, (lo, hi) in enumerate(self.workspace):
                 if not lo <= pt[i] <= hi:
                     raise ProblemError(f"{name} = {list(pt)}: outside the workspace {list(self.workspace)}")
-        if np.hypot(self.goal[0] - self.start[0], self.goal[1] - self.start[1]) < 1e-9:
-            raise ProblemError(f"goal = {list(self.goal)}: equals start")
+        gap, least = self.distance, min_pair_distance(self.workspace)
+        if not gap > least:
+            raise ProblemError(
+                f"goal = {list(self.goal)}: {gap:.3g} m from start {list(self.start)}, not farther than the "
+                f"workspace's longer side / {MISS_TOL_DIVISOR} = {least:.3g} m (the default miss tolerance): "
+                "a degenerate pair, already at its goal")
         self._check_scales()
 
     def _check_grid(self) -> None:
@@ -346,6 +354,13 @@ class Problem:
             raise ProblemError(f"box_constraint = {_fmt(box)}: expected true or false")
         return Problem(workspace, speed, lam, field, _vector(obj["start"], "start"),
                        _vector(obj["goal"], "goal"), box)
+
+
+def min_pair_distance(workspace) -> float:
+    """The least distance between start and goal the spec accepts (exclusive) [m]: the workspace's
+    longer side / MISS_TOL_DIVISOR, the default miss tolerance (0.05 m on the paper's workspace)."""
+    (a, b), (c, d) = workspace
+    return float(max(b - a, d - c)) / MISS_TOL_DIVISOR
 
 
 def grown(box, margin: float) -> tuple[tuple[float, float], tuple[float, float]]:

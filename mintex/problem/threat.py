@@ -9,8 +9,9 @@ Each function takes the two coordinates separately (``x1``, ``x2``: numpy arrays
 torch tensors or CasADi SX/MX expressions, broadcastable with each other and with
 ``t``) and dispatches ``exp``/``sin``/``cos`` to the matching backend, so the three
 backends evaluate literally the same expression (:func:`_peak`) and cannot drift
-apart.  Torch inputs evaluate every peak at once on a trailing peak axis; numpy,
-CasADi and Gekko inputs loop over the peaks.  :func:`derivatives` gives c, its
+apart.  Numpy and torch inputs evaluate every peak at once on a trailing peak axis (one array
+expression: the evaluator's quadrature and the PINN losses call it on thousands of points); CasADi and
+Gekko inputs, which build an expression graph once, loop over the peaks.  :func:`derivatives` gives c, its
 gradient and dc/dt in one pass; :func:`second_derivatives` (numpy) adds the Hessian and the
 time derivatives of the gradient.  A gridded field (``field.grid``, :mod:`mintex.problem.gridfield`) is
 base + scale * its spline, on numpy, torch and CasADi MX inputs alike (no Gekko form).
@@ -94,26 +95,43 @@ def _peak_tensors(field: Field, dtype, device):
     """(a0, cx, cy, l11, l12, l22), each a (K,) tensor."""
     import torch
 
-    rows = [(r.a0, r.center[0], r.center[1], r.Lambda[0][0], r.Lambda[0][1], r.Lambda[1][1]) for r in field.rbf]
-    return tuple(torch.tensor(col, dtype=dtype, device=device) for col in zip(*rows))
+    return tuple(torch.tensor(col, dtype=dtype, device=device) for col in _peak_columns(field))
+
+
+@functools.lru_cache(maxsize=64)
+def _peak_columns(field: Field):
+    """(a0, cx, cy, l11, l12, l22), each a read-only (K,) float array."""
+    cols = np.array([(r.a0, r.center[0], r.center[1], r.Lambda[0][0], r.Lambda[0][1], r.Lambda[1][1])
+                     for r in field.rbf], dtype=float).T
+    cols.setflags(write=False)
+    return tuple(cols)
 
 
 def _stacked(field: Field, x1, x2, t):
-    """Torch inputs: every peak at once on a trailing peak axis (a few large operations instead of
-    a dozen small ones per peak, which dominated the PINN's training time).  Returns
-    (w, dw, g, d1, d2, (l11, l12, l22)) with the peak axis last."""
-    import torch
+    """Numpy or torch inputs: every peak at once on a trailing peak axis (a few large operations instead
+    of a dozen small ones per peak).  Returns (w, dw, g, d1, d2, (l11, l12, l22)) with the peak axis last."""
+    if getattr(_backend(x1, x2, t), "__name__", "") == "torch":
+        import torch
 
-    x1, x2 = torch.as_tensor(x1), torch.as_tensor(x2)
-    like = x1 if x1.is_floating_point() else x2
-    a0, cx, cy, l11, l12, l22 = _peak_tensors(field, like.dtype, like.device)
-    if torch.is_tensor(t):
-        t = t[..., None]
-    return (*_peak(field, torch, a0, cx, cy, l11, l12, l22, x1[..., None], x2[..., None], t), (l11, l12, l22))
+        x1, x2 = torch.as_tensor(x1), torch.as_tensor(x2)
+        like = x1 if x1.is_floating_point() else x2
+        a0, cx, cy, l11, l12, l22 = _peak_tensors(field, like.dtype, like.device)
+        xp = torch
+        if torch.is_tensor(t):
+            t = t[..., None]
+    else:
+        x1, x2 = np.asarray(x1, dtype=float), np.asarray(x2, dtype=float)
+        a0, cx, cy, l11, l12, l22 = _peak_columns(field)
+        xp = np
+        if np.ndim(t):
+            t = np.asarray(t, dtype=float)[..., None]
+    return (*_peak(field, xp, a0, cx, cy, l11, l12, l22, x1[..., None], x2[..., None], t), (l11, l12, l22))
 
 
-def _torch_input(field: Field, *values) -> bool:
-    return field.grid is None and bool(field.rbf) and getattr(_backend(*values), "__name__", "") == "torch"
+def _stacked_input(field: Field, *values) -> bool:
+    """Inputs that :func:`_stacked` takes: numpy (arrays or numbers) or torch, for a field with peaks."""
+    return field.grid is None and bool(field.rbf) and getattr(_backend(*values), "__name__", "") in ("torch",
+                                                                                                 "numpy")
 
 
 def _sum_value(field: Field, w, g):
@@ -145,7 +163,7 @@ def value(field: Field, x1, x2, t=0.0):
     """c(x, t)."""
     if field.grid is not None:
         return _grid_part(field, x1, x2, t, (0, 0, 0))
-    if _torch_input(field, x1, x2, t):
+    if _stacked_input(field, x1, x2, t):
         w, _, g, *_ = _stacked(field, x1, x2, t)
         return _sum_value(field, w, g)
     total = 0.0 * x1 + field.base
@@ -158,7 +176,7 @@ def gradient(field: Field, x1, x2, t=0.0):
     """(dc/dx1, dc/dx2) at (x, t)."""
     if field.grid is not None:
         return tuple(_grid_parts(field, x1, x2, t, ((1, 0, 0), (0, 1, 0))))
-    if _torch_input(field, x1, x2, t):
+    if _stacked_input(field, x1, x2, t):
         w, _, g, d1, d2, lam = _stacked(field, x1, x2, t)
         return _sum_gradient(w, g, d1, d2, lam)
     g1 = 0.0 * x1
@@ -176,7 +194,7 @@ def time_derivative(field: Field, x1, x2, t=0.0):
     total = 0.0 * x1 + 0.0 * x2
     if not field.time_varying:
         return total
-    if _torch_input(field, x1, x2, t):
+    if _stacked_input(field, x1, x2, t):
         _, dw, g, *_ = _stacked(field, x1, x2, t)
         return total + (dw * g).sum(-1)
     for _, dw, g, *_ in _terms(field, x1, x2, t):
@@ -188,7 +206,7 @@ def derivatives(field: Field, x1, x2, t=0.0):
     """(c, dc/dx1, dc/dx2, dc/dt) in one pass over the peaks (the PINN losses need all four)."""
     if field.grid is not None:
         return tuple(_grid_parts(field, x1, x2, t, ((0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1))))
-    if not _torch_input(field, x1, x2, t):
+    if not _stacked_input(field, x1, x2, t):
         return (value(field, x1, x2, t), *gradient(field, x1, x2, t), time_derivative(field, x1, x2, t))
     w, dw, g, d1, d2, lam = _stacked(field, x1, x2, t)
     c = _sum_value(field, w, g)

@@ -8,7 +8,9 @@ refinement) also returns them as :class:`Checkpoint` s, collected by a
 
 from __future__ import annotations
 
+import os
 import time
+import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -128,3 +130,27 @@ class SolverOutput:
     @staticmethod
     def failed(message: str, **info) -> SolverOutput:
         return SolverOutput("failed", message, None, info=info)
+
+    @staticmethod
+    def crashed(exc: BaseException, stage: str = "solve") -> SolverOutput:
+        """A ``failed`` output for an exception a solver let escape.  The message names the exception's type
+        and where it was raised, never its text (a library's internals mean nothing to the user: a solver
+        states a failure in the problem's terms itself); the text and traceback are kept in ``info``."""
+        return SolverOutput.failed(crash_message(exc, stage), error=f"{type(exc).__name__}: {exc}"[:500],
+                                   traceback="".join(traceback.format_exception(exc))[-2000:])
+
+
+def crash_message(exc: BaseException, stage: str = "solve") -> str:
+    """'<stage> crashed: <Type> raised in <where>' with where = the last frame of mintex's own code (or of the
+    solver's module) and, when the exception came from a library below it, that library's frame."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    ours = [f for f in frames if "site-packages" not in f.filename and "/lib/python" not in f.filename]
+    where = []
+    if ours:
+        where.append(f"{os.path.basename(ours[-1].filename)}:{ours[-1].lineno} ({ours[-1].name})")
+    if frames and (not ours or frames[-1] is not ours[-1]):
+        lib = frames[-1].filename.replace(os.sep, "/").split("site-packages/")[-1]
+        where.append(f"the library at {lib}:{frames[-1].lineno}")
+    at = f" raised in {', from '.join(where)}" if where else ""
+    return (f"{stage} crashed: {type(exc).__name__}{at} (a fault of the solver, not a verdict on the problem; "
+            "the error and traceback are in the row's info)")

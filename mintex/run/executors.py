@@ -79,13 +79,13 @@ def _worker_for(spec: dict, label: str, seed: int | None):
 
 def _solve(spec: dict, problem: Problem, label: str, seed: int | None):
     """(output, build seconds, solve wall seconds, skipped, resolved config/versions) of one solve."""
-    from mintex.problem.trajectory import SolverOutput
+    from mintex.problem.trajectory import SolverOutput, crash_message
 
     cls = registry.get(spec["solver_of"][label])
     try:
         reason = cls.skip(problem)
     except Exception as exc:  # noqa: BLE001 - a broken skip() must not stop the run
-        reason = f"skip() raised {type(exc).__name__}: {exc}"
+        reason = crash_message(exc, "skip()")
     if reason:
         return SolverOutput("failed", f"skipped: {reason}"), None, 0.0, True, {}
     at_solve = seed is not None and cls.seed_at_solve and spec["seeding"].get(label) == "trial"

@@ -24,10 +24,9 @@ import sys
 import tempfile
 import threading
 import time
-import traceback
 
 from mintex.problem.spec import Problem
-from mintex.problem.trajectory import SolverOutput
+from mintex.problem.trajectory import SolverOutput, crash_message
 from mintex.run.options import OptionError
 
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
@@ -152,7 +151,7 @@ def _child(conn, name, problem, preset, options, parent_pid=None, tmpdir=None,
         conn.send(("invalid", f"build failed: {type(exc).__name__}: {exc}", str(exc)))
         return
     except BaseException as exc:  # noqa: BLE001
-        conn.send(("error", f"build failed: {type(exc).__name__}: {exc}", traceback.format_exc()))
+        conn.send(("error", crash_message(exc, "build"), f"{type(exc).__name__}: {exc}"[:500]))
         return
     while True:
         try:
@@ -168,8 +167,7 @@ def _child(conn, name, problem, preset, options, parent_pid=None, tmpdir=None,
                 solver.reseed(seed)
             out = solver.run(prob)
         except BaseException as exc:  # noqa: BLE001 - SystemExit & co. in a solver: a failed row
-            out = SolverOutput.failed(f"{type(exc).__name__}: {exc}"[:500],
-                                      traceback=traceback.format_exc()[-2000:])
+            out = SolverOutput.crashed(exc)
         conn.send(("result", out, time.perf_counter() - t0))
 
 
@@ -186,6 +184,7 @@ class SolverWorker:
         self.build_time_s: float | None = None
         self.build_error: str | None = None
         self.invalid_option: str | None = None  # the message, when the build failed on an invalid option
+        self.build_exception: str | None = None  # the exception's text, when the build crashed
         self.config: dict = {}
         self.versions: dict = {}
         self.tmpdir: str | None = None  # the child's private temporary folder (while it runs)
@@ -220,6 +219,7 @@ class SolverWorker:
             self.close()
             self.build_error = msg[1]
             self.invalid_option = msg[2] if msg[0] == "invalid" else None
+            self.build_exception = msg[2] if msg[0] == "error" else None
             return False
         _, self.build_time_s, self.config, self.versions = msg
         self.build_error = self.invalid_option = None
@@ -269,7 +269,8 @@ class SolverWorker:
         """Solve one pair (with ``seed``: :meth:`mintex.run.solvers.Solver.reseed` first); returns (output, solve
         wall seconds)."""
         if not self.alive and not self.start():
-            return SolverOutput.failed(self.build_error or "build failed"), 0.0
+            extra = {"error": self.build_exception} if self.build_exception else {}
+            return SolverOutput.failed(self.build_error or "build failed", **extra), 0.0
         t0 = time.perf_counter()
         self.conn.send(("solve", problem, seed))
         if not self.conn.poll(timeout):

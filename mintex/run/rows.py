@@ -14,12 +14,13 @@ import math
 
 import numpy as np
 
-from mintex.physics.evaluate import Evaluation, credited_cost, may_set_best, score
+from mintex.physics.evaluate import Evaluation, ScoringBudgetExceeded, credited_cost, may_set_best, score
 from mintex.physics.residuals import LOSS_NAMES
 
 # Keys of every row, in order (the CSV export flattens start/goal into start_x1 ...).  A row without
-# ``repeat`` reads as repeat 0 (readers use row.get("repeat", 0)).
-ROW_KEYS = ("trial", "solver", "repeat", "status", "message", "skipped", "cost", "cost_paper",
+# ``repeat`` reads as repeat 0 (readers use row.get("repeat", 0)).  ``error``: the text of an exception a
+# solver let escape (its message names only the type and place: SolverOutput.crashed), else None.
+ROW_KEYS = ("trial", "solver", "repeat", "status", "message", "error", "skipped", "cost", "cost_paper",
             "replay_cost", "flown_cost", "terminal_miss", "workspace_excursion", "sample_excursion", "tf",
             "feasible", "best_eligible", "miss_tol", "delta", "delta_paper", "delta_paper_vs",
             *LOSS_NAMES,
@@ -78,9 +79,13 @@ def score_output(problem, out, miss_tol: float | None = None):
 
     try:
         return out, score(problem, out, miss_tol)
-    except Exception as exc:  # noqa: BLE001 - a trajectory the evaluator chokes on is a failed row
-        failed = SolverOutput("failed", f"evaluation failed: {type(exc).__name__}: {exc}"[:300],
+    except ScoringBudgetExceeded as exc:  # a pathological answer: failed in its own terms
+        failed = SolverOutput("failed", f"not scored (ScoringBudgetExceeded): {exc}",
                               info={"cpu_s": cpu_seconds(out)})
+        return failed, Evaluation()
+    except Exception as exc:  # noqa: BLE001 - a trajectory the evaluator chokes on is a failed row
+        failed = SolverOutput.crashed(exc, "evaluation")
+        failed.info["cpu_s"] = cpu_seconds(out)
         return failed, Evaluation()
 
 
@@ -98,6 +103,7 @@ def run_row(out, ev, *, trial: int, solver: str, repeat: int, skipped: bool, bui
             solver_seed: int | None, preset: str, start, goal, parallel: bool) -> dict:
     """One row of ``results.jsonl`` (keys :data:`ROW_KEYS`; deltas filled per trial by :func:`add_deltas`)."""
     row = {"trial": trial, "solver": solver, "repeat": repeat, "message": str(out.message or "")[:MESSAGE_CHARS],
+           "error": (out.info or {}).get("error"),
            "skipped": skipped, "delta": None, "delta_paper": None, "delta_paper_vs": None,
            **measurements(out, ev, build, wall), "seed": seed, "solver_seed": solver_seed, "preset": preset,
            "start": list(start), "goal": list(goal), "parallel": parallel, "session": None}
@@ -112,6 +118,7 @@ def solve_record(name: str, preset: str, out, ev, build, wall) -> dict:
             "sample_excursion", "tf", "feasible", "best_eligible", "miss_tol", "wall_time_s", "cpu_s",
             "build_time_s", "iterations")
     return clean({"solver": name, "preset": preset, "status": m["status"], "message": out.message,
+                  "error": (out.info or {}).get("error"),
                   **{k: m[k] for k in keys[1:]}, "residuals": residuals,
                   "costate_source": ev.costate_source})
 

@@ -17,7 +17,6 @@ import importlib.util
 import os
 import pkgutil
 import time
-import traceback
 from dataclasses import asdict, dataclass
 from functools import wraps
 from typing import ClassVar
@@ -59,7 +58,7 @@ class Solver:
 
     The construction is the one-time build (timed as ``build_time_s``); ``solve`` is the timed solve of
     one endpoint pair of the same field.  Both see the problem in the paper's units
-    (:func:`mintex.physics.scaling.nondimensional`: the exact ratios to the paper's scales, 1 on the paper's problems) and
+    (:func:`mintex.physics.scaling.nondimensional`: the exact ratios to the paper's scales, 1 on its problems) and
     the answer is mapped back to the caller's units, however the solver is called; conditioned networks,
     and any solver with ``nondimensional = False`` (``shooting-gekko``), see the problem as given.
     Solvers never score themselves (:mod:`mintex.physics.evaluate` does); runners call :meth:`run`."""
@@ -167,8 +166,7 @@ class Solver:
         try:
             out = self.solve(problem)
         except Exception as exc:  # noqa: BLE001 - a raising solver is a failed row, never a crash
-            out = SolverOutput.failed(f"{type(exc).__name__}: {exc}"[:500],
-                                      traceback=traceback.format_exc()[-2000:])
+            out = SolverOutput.crashed(exc)
         out.info.setdefault("cpu_s", time.process_time() - cpu)
         return out
 

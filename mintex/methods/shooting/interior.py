@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, NamedTuple, Protocol
 import numpy as np
 
 from mintex.methods.shooting.newton import batched_newton, polish
-from mintex.physics.evaluate import wall_clearance
+from mintex.physics.evaluate import box_tolerance, wall_clearance
 from mintex.problem.trajectory import Trajectory
 
 if TYPE_CHECKING:
@@ -66,8 +66,8 @@ class Interior:
 
 def in_workspace(problem: Problem, x) -> bool:
     """The path x (n, 2) keeps to the problem's state constraint: it stays in the workspace box, up to
-    1e-6 m, where the box constrains the problem (always true without the box constraint)."""
-    return not problem.box_constraint or wall_clearance(problem.workspace, x) >= -1e-6
+    :func:`box_tolerance`, where the box constrains the problem (always true without the box constraint)."""
+    return not problem.box_constraint or wall_clearance(problem.workspace, x) >= -box_tolerance(problem.workspace)
 
 
 def interior_extremal(method: ShootingMethod, problem: Problem, o: ShootingOptions, record=None) -> Interior:

@@ -101,6 +101,6 @@ def polish(endpoint, problem, z0, rtol, max_nfev, h=1e-7) -> Polished:
                            xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=max_nfev)
     except Exception as exc:  # noqa: BLE001 - a broken polish is a failed extremal, not a crash
         return Polished(np.asarray(z0, float), float("inf"),
-                        f"least_squares raised {type(exc).__name__}: {exc}", len(cache))
+                        f"least_squares raised {type(exc).__name__}", len(cache))
     res = float(np.abs(ls.fun).max()) if np.all(np.isfinite(ls.fun)) else float("inf")
     return Polished(ls.x, res, f"least_squares stopped at residual {res:.2g} ({ls.message})", int(ls.nfev))

@@ -48,6 +48,7 @@ from mintex.methods.shooting.wall_geometry import (
     wall_table,
 )
 from mintex.methods.shooting.wall_sweep import Seed, sweep
+from mintex.physics.evaluate import box_tolerance
 from mintex.problem.trajectory import Trajectory
 
 if TYPE_CHECKING:
@@ -81,7 +82,7 @@ def wall_extremal(ode: HeadingODE, graph: GraphSeed | None, o: ShootingOptions, 
         if path.cost >= bound:
             break
         traj, cost = trajectory(ode, path, o.rtol, o.n_out)
-        eps = max(1e-6, 10 * o.tol)  # the arcs end on the wall to within the shooting tolerance
+        eps = max(box_tolerance(problem.workspace), 10 * o.tol)  # on the wall to within the shooting tolerance
         if o.stay_in_workspace and not np.all(inside(problem, traj.x[:, 0], traj.x[:, 1], eps)):
             continue
         info.update(boundary_walls=path.walls, boundary_length=path.length)
@@ -227,10 +228,10 @@ def _in_box(ode: HeadingODE, o: ShootingOptions, arcs: list[WallArc]) -> list[Wa
     sol = ode.integrate_from(y0, max(a.t for a in arcs), o.rtol, dense=True)
     if not sol.success:
         return []
-    keep = []
+    keep, eps = [], max(box_tolerance(ode.problem.workspace), 10 * o.tol)
     for j, a in enumerate(arcs):
         yy = sol.sol(np.linspace(0.0, a.t, 201)).reshape(4, len(arcs), -1)[:, j]
-        keep.append(bool(np.all(inside(ode.problem, yy[0], yy[1], eps=max(1e-6, 10 * o.tol)))))
+        keep.append(bool(np.all(inside(ode.problem, yy[0], yy[1], eps=eps))))
     return [a for a, i in zip(arcs, keep) if i]
 
 

@@ -23,6 +23,7 @@ from mintex.methods.shooting.ode import HeadingODE
 from mintex.methods.shooting.wall_arcs import endpoint_arcs, refine, trajectory
 from mintex.methods.shooting.wall_chains import Seed, paths
 from mintex.methods.shooting.wall_geometry import Fan, Target, fan_of, geometry, inside, wall_target
+from mintex.physics.evaluate import box_tolerance
 from mintex.problem.trajectory import Trajectory
 
 MARGINS = (0.01, 0.03, 0.08)  # contact: within this fraction of the box's size of a wall (or beyond it)
@@ -95,7 +96,7 @@ def wall_polish(ode: HeadingODE, guesses: list[Trajectory], o: WallOptions = Wal
     arcs, steps = refine(ode, o, found)
     arcs += endpoint_arcs(problem)
     out = []
-    eps = max(1e-6, 10 * o.tol)  # the arcs end on the wall to within the shooting tolerance
+    eps = max(box_tolerance(problem.workspace), 10 * o.tol)  # on the wall to within the shooting tolerance
     for path in paths(problem, o, arcs)[:o.keep]:
         traj, cost = trajectory(ode, path, o.rtol, o.n_out)
         if np.all(inside(problem, traj.x[:, 0], traj.x[:, 1], eps)):
