@@ -4,7 +4,7 @@ STAMP   := .venv/.installed
 TRIALS  ?= 50
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test lint benchmark benchmark-static benchmark-tv benchmark-box benchmark-box-static benchmark-box-tv benchmark-x0 benchmark-paper benchmark-paper-readings benchmark-published benchmark-published-screen benchmark-repeats \
+.PHONY: install test lint benchmark benchmark-static benchmark-tv benchmark-box benchmark-box-static benchmark-box-tv benchmark-x0 benchmark-paper benchmark-paper-readings benchmark-published benchmark-published-screen benchmark-repeats bench-evaluate \
         reports smoke bench-classical bench-conditioned bench-invariance bench-grid-cost benchmark-pinn benchmark-pinn-static benchmark-pinn-tv \
         benchmark-pinn-nobox benchmark-pinn-nobox-static benchmark-pinn-nobox-tv clean
 
@@ -185,6 +185,11 @@ bench-conditioned: $(STAMP)
 # named ones. A few hours: gekko and the networks rebuild or retrain for every transformed problem (the
 # classical solvers alone take minutes: benchmarks/invariance.py --solvers collocation,reference,shooting-scipy).
 CASES ?= 2
+# What scoring costs: evaluate CPU per answer (median, p90) per field and solver, and the harness's
+# overhead per row (compare --workers 1). TREE=<another checkout> scores the same answers with its evaluator.
+bench-evaluate: $(STAMP)
+	$(PY) benchmarks/evaluate_speed.py $(if $(TREE),--tree $(TREE))
+
 bench-invariance: $(STAMP)
 	$(PY) benchmarks/invariance.py --cases $(CASES) --fields paper-static,paper-time-varying,random:1
 

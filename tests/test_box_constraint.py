@@ -116,8 +116,9 @@ def test_the_reference_grows_its_domain_while_the_answer_touches_its_edge():
     out, ev = run("reference", FREE, {"domain_margin": 0.05})
     assert out.status == "ok" and out.info["domain_grown"] == [0.05, 0.1, 0.2]
     box = out.info["domain"]
-    # The workspace grown by 0.4 x its side, 4 m: +-9 m, in the solver's units of 0.25 m (mintex.physics.scaling).
-    assert box == [[-36.0, 36.0], [-36.0, 36.0]]
+    # The workspace grown by 0.4 x its side, 4 m: +-9 m, in the solver's units of 1/3 m (10 m side / the paper's
+    # 30 m, mintex.physics.scaling).
+    assert np.allclose(box, [[-27.0, 27.0], [-27.0, 27.0]], rtol=1e-12)
     assert out.info["domain_clearance"] > 0.1
     default = run("reference", FREE)[1]
     assert ev.cost == pytest.approx(default.cost, rel=1e-9)
