@@ -154,7 +154,7 @@ def test_a_pathological_answer_exhausts_the_scoring_budget_and_fails(monkeypatch
     t = np.linspace(0.0, 2.0, n)
     rng = np.random.default_rng(0)
     wild = Trajectory(t, np.c_[-10.0 + V * t, 0 * t], rng.uniform(-np.pi, np.pi, n))  # a heading of noise
-    monkeypatch.setattr(E, "MAX_FLIGHT_NODES", 100_000)  # the smooth answer below takes 32,000
+    monkeypatch.setattr(E, "MAX_FLIGHT_NODES", 100_000)  # the smooth answer below takes 20,000
     with pytest.raises(E.ScoringBudgetExceeded):
         evaluate(prob, wild)
     out, ev = score_output(prob, SolverOutput("ok", "noise", wild))

@@ -48,7 +48,7 @@ BEST_EXCURSION = 1e-6
 # rtol of the replay and of the co-state recovery (DOP853), and their atol in the paper's units: scaled by the
 # problem's units (mintex.physics.scaling.units), so exactly this on the paper's problems.
 ODE_TOL = 1e-10
-# Scoring's budget: quadrature nodes of the replay (a smooth answer of 201 samples takes about 3,200 on the
+# Scoring's budget: quadrature nodes of the replay (a smooth answer of 201 samples takes about 2,000 on the
 # paper field) and right-hand-side evaluations of the co-state recovery (a few thousand).  An answer that needs
 # more is pathological, and scoring it would stall the run: it fails instead (ScoringBudgetExceeded).  A count,
 # not a clock, so that the same answer fails on every machine.
@@ -329,17 +329,20 @@ def score(problem: Problem, output: SolverOutput, miss_tol: float | None = None)
 
 
 def score_checkpoints(problem: Problem, output: SolverOutput, miss_tol: float | None = None) -> list[dict]:
-    """Score a solver's intermediate answers (``output.checkpoints``) with :func:`evaluate`, then its
-    final answer as the last one (label "final", at ``info["cpu_s"]``, scored by :func:`score`).
+    """Score a solver's intermediate answers (``output.checkpoints``) with :func:`replay_check` (the same
+    flight, costs and feasibility as :func:`evaluate`; a record needs no residuals), then its final answer
+    as the last one (label "final", at ``info["cpu_s"]``, never feasible unless the output is ``ok``).
     Each: {label, cpu_s, cost, flown_cost, terminal_miss, feasible}; empty when it has no answer."""
     def record(label, cpu_s, ev):
         return {"label": label, "cpu_s": None if cpu_s is None else float(cpu_s), "cost": ev.cost,
                 "flown_cost": ev.flown_cost, "terminal_miss": ev.terminal_miss, "feasible": ev.feasible}
 
-    out = [record(c.label, c.cpu_s, evaluate(problem, c.trajectory, miss_tol))
+    out = [record(c.label, c.cpu_s, replay_check(problem, c.trajectory, miss_tol))
            for c in getattr(output, "checkpoints", None) or []]
     if output.trajectory is not None:
-        out.append(record("final", (output.info or {}).get("cpu_s"), score(problem, output, miss_tol)))
+        final = replay_check(problem, output.trajectory, miss_tol)
+        final.feasible = final.feasible and output.status == "ok"
+        out.append(record("final", (output.info or {}).get("cpu_s"), final))
     return out
 
 
