@@ -136,7 +136,7 @@ def make_spec(start, goal, peaks, kind, speed, lam):
        st.lists(peak, max_size=4), st.sampled_from(["static", "time_varying"]),
        st.floats(0.1, 50), st.floats(0, 5))
 def test_valid_specs_load_and_round_trip(start, goal, peaks, kind, speed, lam):
-    if np.hypot(goal[0] - start[0], goal[1] - start[1]) < 1e-6:
+    if np.hypot(goal[0] - start[0], goal[1] - start[1]) <= 0.05:  # degenerate (side / 600): refused, see below
         goal = [start[0] + (0.5 if start[0] < 0 else -0.5), start[1]]  # stays inside the box
     spec = make_spec(start, goal, peaks, kind, speed, lam)
     prob = load(spec)

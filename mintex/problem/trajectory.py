@@ -110,6 +110,12 @@ class CheckpointRecorder:
         return self.checkpoints
 
 
+class SolverError(ValueError):
+    """A failure a solver states in the user's terms (a checkpoint for another field, an unusable option
+    value found while building): raised, its text becomes the output's message as it is (SolverOutput.crashed),
+    unlike any other exception's."""
+
+
 @dataclass
 class SolverOutput:
     """A solver's answer: status ok|failed|timeout, a message, the trajectory (None
@@ -135,14 +141,20 @@ class SolverOutput:
     def crashed(exc: BaseException, stage: str = "solve") -> SolverOutput:
         """A ``failed`` output for an exception a solver let escape.  The message names the exception's type
         and where it was raised, never its text (a library's internals mean nothing to the user: a solver
-        states a failure in the problem's terms itself); the text and traceback are kept in ``info``."""
+        states a failure in the problem's terms itself); the text and traceback are kept in ``info``.  A
+        :class:`SolverError` is a stated failure: its text is the message."""
+        if isinstance(exc, SolverError):
+            return SolverOutput.failed(crash_message(exc, stage))
         return SolverOutput.failed(crash_message(exc, stage), error=f"{type(exc).__name__}: {exc}"[:500],
                                    traceback="".join(traceback.format_exception(exc))[-2000:])
 
 
 def crash_message(exc: BaseException, stage: str = "solve") -> str:
-    """'<stage> crashed: <Type> raised in <where>' with where = the last frame of mintex's own code (or of the
+    """'<stage> failed: <its text>' for a :class:`SolverError`; else
+    '<stage> crashed: <Type> raised in <where>' with where = the last frame of mintex's own code (or of the
     solver's module) and, when the exception came from a library below it, that library's frame."""
+    if isinstance(exc, SolverError):
+        return " ".join(f"{stage} failed: {exc}".split())[:500]
     frames = traceback.extract_tb(exc.__traceback__)
     ours = [f for f in frames if "site-packages" not in f.filename and "/lib/python" not in f.filename]
     where = []

@@ -26,7 +26,7 @@ import threading
 import time
 
 from mintex.problem.spec import Problem
-from mintex.problem.trajectory import SolverOutput, crash_message
+from mintex.problem.trajectory import SolverError, SolverOutput, crash_message
 from mintex.run.options import OptionError
 
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
@@ -151,7 +151,8 @@ def _child(conn, name, problem, preset, options, parent_pid=None, tmpdir=None,
         conn.send(("invalid", f"build failed: {type(exc).__name__}: {exc}", str(exc)))
         return
     except BaseException as exc:  # noqa: BLE001
-        conn.send(("error", crash_message(exc, "build"), f"{type(exc).__name__}: {exc}"[:500]))
+        text = None if isinstance(exc, SolverError) else f"{type(exc).__name__}: {exc}"[:500]
+        conn.send(("error", crash_message(exc, "build"), text))
         return
     while True:
         try:

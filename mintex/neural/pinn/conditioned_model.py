@@ -22,7 +22,7 @@ import numpy as np
 from mintex.physics.pmp import analytic_costate, hamiltonian_rate
 from mintex.problem import threat
 from mintex.problem.spec import Problem
-from mintex.problem.trajectory import Trajectory
+from mintex.problem.trajectory import SolverError, Trajectory
 
 CHECKPOINT_FORMAT = "mintex.conditioned/1"
 PROBLEM_KEYS = ("field", "workspace", "speed", "lam", "box_constraint")  # what a checkpoint must match
@@ -262,7 +262,7 @@ def save_checkpoint(path, solver_name: str, model, cfg, problem: Problem, goal, 
 
 
 def load_checkpoint(path, solver_name: str, kind: str, make_config, problem: Problem):
-    """(model, cfg, goal, train_info); ValueError with a one-line reason when it does not fit.
+    """(model, cfg, goal, train_info); SolverError (a ValueError) with a one-line reason when it does not fit.
     ``make_config(dict)`` turns the stored config into the solver's (and checks it)."""
     import torch
 
@@ -271,19 +271,19 @@ def load_checkpoint(path, solver_name: str, kind: str, make_config, problem: Pro
     try:
         ck = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unreadable file gets the same clear message
-        raise ValueError(f"checkpoint {path}: cannot read ({type(exc).__name__})") from None
+        raise SolverError(f"checkpoint {path}: cannot read ({type(exc).__name__})") from None
     if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"checkpoint {path}: not a {CHECKPOINT_FORMAT} checkpoint")
+        raise SolverError(f"checkpoint {path}: not a {CHECKPOINT_FORMAT} checkpoint")
     if ck["solver"] != solver_name:
-        raise ValueError(f"checkpoint {path}: trained for {ck['solver']}, not {solver_name}")
+        raise SolverError(f"checkpoint {path}: trained for {ck['solver']}, not {solver_name}")
     key = differing_key(ck["problem"], problem.to_json())
     if key is not None:
-        raise ValueError(f"checkpoint {path}: trained for another {key} than this problem's "
+        raise SolverError(f"checkpoint {path}: trained for another {key} than this problem's "
                          f"(retrain with python -m mintex.train)")
     try:
         cfg = make_config(ck["config"])
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"checkpoint {path}: its config does not fit {solver_name} ({exc}); "
+        raise SolverError(f"checkpoint {path}: its config does not fit {solver_name} ({exc}); "
                          f"retrain with python -m mintex.train") from None
     trained_on = Problem.from_json(ck["problem"])
     model = build_model(kind, cfg, trained_on)
