@@ -159,6 +159,22 @@ def _compare(field: str, trials: int, out: Path) -> tuple[float, float, int, flo
 MEDIANS: dict = {}
 
 
+def share(jobs: dict, times: dict[str, dict], pairs: int = 50) -> list[str]:
+    """make benchmark's scoring of final answers, from the medians: its solvers x ``pairs`` per paper field."""
+    skip = set(BENCH_EXCLUDE.split(","))
+    out = []
+    for tag, timing in times.items():
+        total = 0.0
+        for field in ("paper-static", "paper-time-varying"):
+            names = {k.split("|")[0] for k in jobs if k.split("|")[1] == field} - skip
+            for name in names:
+                keys = [k for k in jobs if k.startswith(f"{name}|{field}|")]
+                total += pairs * float(np.median([timing[k]["cpu_s"] for k in keys]))
+        out.append(f"make benchmark's scoring of its final answers ({pairs} pairs per paper field, its solvers, "
+                   f"by the medians above; checkpoints not counted), {tag}: {total:.0f} CPU s")
+    return out
+
+
 def overhead(trials: int, medians: dict, work: Path) -> list[str]:
     """The harness's time per row beyond solving and scoring: the slope between a 2-trial and a
     ``trials``-trial run (start-up, imports and the solver processes' launch are the intercept)."""
@@ -237,6 +253,7 @@ def main(argv=None) -> int:
         if args.tree:
             times[Path(args.tree).name] = timed(Path(args.tree).resolve(), jobs, work, "other")
         lines, medians = table(jobs, times)
+        lines += ["", *share(jobs, times)]
         if not args.skip_overhead:
             lines += ["", *overhead(args.trials, medians, work)]
         if args.benchmark_trials and args.tree:
