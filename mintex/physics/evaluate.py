@@ -16,7 +16,7 @@ See docs/evaluator.md.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -328,10 +328,12 @@ def score(problem: Problem, output: SolverOutput, miss_tol: float | None = None)
     return ev
 
 
-def score_checkpoints(problem: Problem, output: SolverOutput, miss_tol: float | None = None) -> list[dict]:
+def score_checkpoints(problem: Problem, output: SolverOutput, miss_tol: float | None = None,
+                      final: Evaluation | None = None) -> list[dict]:
     """Score a solver's intermediate answers (``output.checkpoints``) with :func:`replay_check` (the same
     flight, costs and feasibility as :func:`evaluate`; a record needs no residuals), then its final answer
-    as the last one (label "final", at ``info["cpu_s"]``, never feasible unless the output is ``ok``).
+    as the last one (label "final", at ``info["cpu_s"]``, never feasible unless the output is ``ok``; ``final``:
+    the output's own evaluation, when the caller has it, instead of flying it again).
     Each: {label, cpu_s, cost, flown_cost, terminal_miss, feasible}; empty when it has no answer."""
     def record(label, cpu_s, ev):
         return {"label": label, "cpu_s": None if cpu_s is None else float(cpu_s), "cost": ev.cost,
@@ -340,9 +342,9 @@ def score_checkpoints(problem: Problem, output: SolverOutput, miss_tol: float | 
     out = [record(c.label, c.cpu_s, replay_check(problem, c.trajectory, miss_tol))
            for c in getattr(output, "checkpoints", None) or []]
     if output.trajectory is not None:
-        final = replay_check(problem, output.trajectory, miss_tol)
-        final.feasible = final.feasible and output.status == "ok"
-        out.append(record("final", (output.info or {}).get("cpu_s"), final))
+        ev = final if final is not None else replay_check(problem, output.trajectory, miss_tol)
+        out.append(record("final", (output.info or {}).get("cpu_s"), replace(
+            ev, feasible=ev.feasible and output.status == "ok")))
     return out
 
 

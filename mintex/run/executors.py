@@ -114,7 +114,8 @@ def execute_task(spec: dict, trial: int, label: str, repeat: int = 0) -> dict:
                       seed=spec["seed"], solver_seed=seed, preset=spec["resolved_presets"][label],
                       start=start, goal=goal, parallel=spec["parallel"])
         return {"row": row, "trajectory": trajectory_arrays(out), "info": info,
-                "checkpoints": checkpoint_records(problem, out, trial=trial, solver=label, repeat=repeat)}
+                "checkpoints": checkpoint_records(problem, out, trial=trial, solver=label, repeat=repeat,
+                                                  final=ev)}
 
 
 # ---------------------------------------------------------------------------------------

@@ -43,6 +43,8 @@ def clean(obj):
     if isinstance(obj, (list, tuple)):
         return [clean(v) for v in obj]
     if isinstance(obj, np.ndarray):
+        if obj.dtype.kind in "iub" or (obj.dtype.kind == "f" and np.isfinite(obj).all()):
+            return obj.tolist()  # nothing to replace: the list as it is (a trajectory's arrays, fast)
         return clean(obj.tolist())
     if isinstance(obj, np.generic):
         obj = obj.item()
@@ -131,17 +133,18 @@ def trajectory_arrays(out) -> dict | None:
     return clean({"t": traj.t, "x": traj.x, "psi": traj.psi, "p": traj.p})
 
 
-def checkpoint_records(problem, out, *, trial: int, solver: str, repeat: int) -> list[dict]:
+def checkpoint_records(problem, out, *, trial: int, solver: str, repeat: int, final=None) -> list[dict]:
     """Records of the output's intermediate answers (``out.checkpoints``), each scored by
-    ``mintex.physics.evaluate.score_checkpoints`` (the final answer last, labelled "final"); empty when the
-    output has none or the evaluator has no ``score_checkpoints``."""
+    ``mintex.physics.evaluate.score_checkpoints`` (the final answer last, labelled "final": ``final``, the
+    row's own evaluation, when given); empty when the output has none or the evaluator has no
+    ``score_checkpoints``."""
     from mintex.physics import evaluate
 
     scorer = getattr(evaluate, "score_checkpoints", None)
     if scorer is None or not getattr(out, "checkpoints", None):
         return []
     try:
-        scored = scorer(problem, out)
+        scored = scorer(problem, out, final=final)
     except Exception:  # noqa: BLE001 - checkpoints the evaluator chokes on are left out, the row stays
         return []
     head = {"trial": trial, "solver": solver, "repeat": repeat}
