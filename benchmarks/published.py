@@ -313,8 +313,8 @@ def pairs_table(out: Path) -> list[str]:
     done = sorted(p.name for p in root.glob("*")) if root.is_dir() else []
     if not done:
         return []
-    lines = ["", "Readings that reproduce the pair, on the first `make benchmark` pairs of each field (their count "
-             "in each row; paper's formulation; closeness: mean |log10(ours / paper)| over L1-L9 of the ok rows "
+    lines = ["", "Readings that reproduce the pair, on the first `make benchmark` pairs of each field (their "
+             "count in each row; paper's formulation; closeness: mean |log10(ours / paper)| over L1-L9 of the ok rows "
              "against Tables II and III, 0 is the paper's):", "",
              "| reading | field | success | δ median vs best | closeness | L3, L4, L7 within 10 × | CPU s |",
              "|---|---|---|---|---|---|---|"]
