@@ -314,8 +314,8 @@ def pairs_table(out: Path) -> list[str]:
     if not done:
         return []
     lines = ["", "Readings that reproduce the pair, on the first `make benchmark` pairs of each field (their "
-             "count in each row; paper's formulation; closeness: mean |log10(ours / paper)| over L1-L9 of the ok rows "
-             "against Tables II and III, 0 is the paper's):", "",
+             "count in each row; paper's formulation; closeness: mean |log10(ours / paper)| over L1-L9 of the "
+             "ok rows against Tables II and III, 0 is the paper's):", "",
              "| reading | field | success | δ median vs best | closeness | L3, L4, L7 within 10 × | CPU s |",
              "|---|---|---|---|---|---|---|"]
     for name in done:
