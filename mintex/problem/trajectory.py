@@ -143,10 +143,17 @@ class SolverOutput:
         and where it was raised, never its text (a library's internals mean nothing to the user: a solver
         states a failure in the problem's terms itself); the text and traceback are kept in ``info``.  A
         :class:`SolverError` is a stated failure: its text is the message."""
-        if isinstance(exc, SolverError):
+        error = crash_error(exc)
+        if error is None:
             return SolverOutput.failed(crash_message(exc, stage))
-        return SolverOutput.failed(crash_message(exc, stage), error=f"{type(exc).__name__}: {exc}"[:500],
+        return SolverOutput.failed(crash_message(exc, stage), error=error,
                                    traceback="".join(traceback.format_exception(exc))[-2000:])
+
+
+def crash_error(exc: BaseException) -> str | None:
+    """The text a row's ``error`` keeps of an escaped exception (None for a :class:`SolverError`, whose text
+    is the message itself)."""
+    return None if isinstance(exc, SolverError) else f"{type(exc).__name__}: {exc}"[:500]
 
 
 def crash_message(exc: BaseException, stage: str = "solve") -> str:

@@ -91,8 +91,7 @@ def _solve(spec: dict, problem: Problem, label: str, seed: int | None):
     at_solve = seed is not None and cls.seed_at_solve and spec["seeding"].get(label) == "trial"
     w = _worker_for(spec, label, None if at_solve else seed)  # a seed_at_solve solver: one build, reseeded
     if not w.alive and w.build_error:
-        extra = {"error": w.build_exception} if w.build_exception else {}
-        out, wall = SolverOutput.failed(w.build_error, **extra), 0.0
+        out, wall = w.build_failure(), 0.0
     else:
         out, wall = w.solve(problem, spec["timeout"], seed if at_solve else None)
     return out, w.build_time_s, wall, False, {"config": w.config, "versions": w.versions}

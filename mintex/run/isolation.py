@@ -26,7 +26,7 @@ import threading
 import time
 
 from mintex.problem.spec import Problem
-from mintex.problem.trajectory import SolverError, SolverOutput, crash_message
+from mintex.problem.trajectory import SolverOutput, crash_error, crash_message
 from mintex.run.options import OptionError
 
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
@@ -151,8 +151,7 @@ def _child(conn, name, problem, preset, options, parent_pid=None, tmpdir=None,
         conn.send(("invalid", f"build failed: {type(exc).__name__}: {exc}", str(exc)))
         return
     except BaseException as exc:  # noqa: BLE001
-        text = None if isinstance(exc, SolverError) else f"{type(exc).__name__}: {exc}"[:500]
-        conn.send(("error", crash_message(exc, "build"), text))
+        conn.send(("error", crash_message(exc, "build"), crash_error(exc)))
         return
     while True:
         try:
@@ -264,14 +263,18 @@ class SolverWorker:
     def __exit__(self, *exc):
         self.close()
 
+    def build_failure(self) -> SolverOutput:
+        """The ``failed`` output of a build that did not succeed (the crashed build's text in ``error``)."""
+        extra = {"error": self.build_exception} if self.build_exception else {}
+        return SolverOutput.failed(self.build_error or "build failed", **extra)
+
     # -- solving ---------------------------------------------------------------------
     def solve(self, problem: Problem, timeout: float | None = None,
               seed: int | None = None) -> tuple[SolverOutput, float]:
         """Solve one pair (with ``seed``: :meth:`mintex.run.solvers.Solver.reseed` first); returns (output, solve
         wall seconds)."""
         if not self.alive and not self.start():
-            extra = {"error": self.build_exception} if self.build_exception else {}
-            return SolverOutput.failed(self.build_error or "build failed", **extra), 0.0
+            return self.build_failure(), 0.0
         t0 = time.perf_counter()
         self.conn.send(("solve", problem, seed))
         if not self.conn.poll(timeout):
