@@ -70,7 +70,7 @@ class Reference(Solver):
         import numpy as np
 
         from mintex.physics.evaluate import wall_clearance
-        from mintex.problem.spec import solve_domain
+        from mintex.problem.domain import solve_domain
 
         cfg = self.cfg
         rec = CheckpointRecorder(cfg.checkpoints)  # the clock starts with the solve
@@ -112,7 +112,7 @@ class Reference(Solver):
         :meth:`solve`; the fast marching; its grid spacing)."""
         from mintex.methods import transcription as _nlp
         from mintex.physics import eikonal
-        from mintex.problem.spec import grid_points
+        from mintex.problem.domain import grid_points
 
         cfg, tv = self.cfg, problem.field.time_varying
         self.coarse.set_box(box)

@@ -169,7 +169,7 @@ class ShootingGekko(Solver):
     def _model(self, m, problem: Problem, prof, tf0: float, trust: float, nodes: int | None) -> dict:
         """The paper's reduced heading TPBVP in the Gekko model ``m`` (its variables by name, started
         from ``prof``) and its options."""
-        from mintex.problem.spec import solve_domain
+        from mintex.problem.domain import solve_domain
 
         o, v, lam, f = self.cfg, problem.speed, problem.lam, problem.field
         (a, b), (c, d) = solve_domain(problem)  # the box; a larger domain without the box constraint

@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mintex.physics.evaluate import MISS_TOL_DIVISOR
+from mintex.problem.domain import grid_margin_warning
 from mintex.problem.loader import load_field_spec
-from mintex.problem.spec import Problem, ProblemError, grid_margin_warning
+from mintex.problem.spec import MISS_TOL_DIVISOR, Problem, ProblemError, min_pair_distance
 from mintex.run import executors
 from mintex.run import solvers as registry
 from mintex.run.cli import ArgumentParser, UsageError, run_main
@@ -189,7 +189,6 @@ def check_resume(store: RunStore, config: dict, resume: bool, code: dict, any_co
 def resolve(args) -> dict:
     """Validate every option and return the run configuration (raises UsageError)."""
     from mintex.problem.pairs import default_min_separation
-    from mintex.problem.spec import MISS_TOL_DIVISOR, min_pair_distance
 
     check_numbers(args)
     if args.min_separation is not None and not (np.isfinite(args.min_separation) and args.min_separation >= 0):

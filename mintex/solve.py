@@ -20,9 +20,9 @@ import sys
 import time
 from pathlib import Path
 
-from mintex.physics.evaluate import MISS_TOL_DIVISOR
+from mintex.problem.domain import grid_margin_warning
 from mintex.problem.loader import load_problem
-from mintex.problem.spec import Problem, grid_margin_warning
+from mintex.problem.spec import MISS_TOL_DIVISOR, Problem
 from mintex.problem.trajectory import SolverOutput
 from mintex.run import solvers
 from mintex.run.cli import EXIT_FAILED, EXIT_OK, ArgumentParser, UsageError, parse_options, run_main
@@ -58,7 +58,7 @@ def run_solver(cls, problem: Problem, preset, options, timeout=None):
             if not w.start():
                 if w.invalid_option:
                     raise UsageError(f"--option: {w.invalid_option}")
-                return SolverOutput.failed(w.build_error or "build failed"), 0.0, 0.0
+                return w.build_failure(), 0.0, 0.0
             out, wall = w.solve(problem, timeout)
             return out, w.build_time_s or 0.0, wall
     t0 = time.perf_counter()

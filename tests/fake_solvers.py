@@ -226,7 +226,7 @@ class FakeGrownBox(_Fake):
 
         from baselines.collocation import Collocation
         from mintex.physics.evaluate import miss_tolerance
-        from mintex.problem.spec import grown
+        from mintex.problem.domain import grown
 
         wider = dataclasses.replace(problem, workspace=grown(problem.workspace,
                                                              0.98 * miss_tolerance(problem.workspace)))

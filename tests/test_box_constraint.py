@@ -13,8 +13,9 @@ from mintex.neural.pinn.losses import constraint_excursion, workspace_penalty
 from mintex.physics.evaluate import evaluate
 from mintex.physics.lower_bound import edge_distance, free_lower_bound, leave_bound, lower_bound
 from mintex.physics.scaling import reflected, rescaled, reversed_endpoints, rotated, shifted
+from mintex.problem.domain import grid_points, grown, solve_domain
 from mintex.problem.presets import paper_problem
-from mintex.problem.spec import RBF, Field, Problem, ProblemError, grid_points, grown, solve_domain
+from mintex.problem.spec import RBF, Field, Problem, ProblemError
 from mintex.problem.trajectory import Trajectory
 from mintex.run import solvers
 from mintex.run.cli import run_main

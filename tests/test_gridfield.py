@@ -364,7 +364,7 @@ def test_the_grid_limit_on_magnitudes_is_the_problems():
 
 
 def test_a_map_smaller_than_the_unconstrained_domain_is_warned_about(tmp_path):
-    from mintex.problem.spec import grid_margin_warning
+    from mintex.problem.domain import grid_margin_warning
 
     small = Field("static", (), 1.0, 1.0, Grid((-15.0, 15.0), (-15.0, 15.0), np.ones((8, 8))))
     prob = Problem(WS, 10.0, 0.0, small, (-10.0, -10.0), (10.0, 8.0), box_constraint=False)

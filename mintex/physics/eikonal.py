@@ -170,8 +170,9 @@ def resample(paths: np.ndarray, n: int) -> np.ndarray:
 
 def seed_path(problem: Problem, n: int = 301, order: int = 2, field: Field | None = None):
     """(path (m, 2), estimated cost) of the fast-marching seed for this problem's endpoints, on the
-    problem's :func:`mintex.problem.spec.solve_domain` (n nodes across the workspace, the same spacing beyond)."""
-    from mintex.problem.spec import grid_points, solve_domain
+    problem's :func:`mintex.problem.domain.solve_domain` (n nodes across the workspace, the same spacing
+    beyond)."""
+    from mintex.problem.domain import grid_points, solve_domain
 
     box = solve_domain(problem)
     tt = travel_time(problem, grid_points(n, problem.workspace, box), order, field, box=box)

@@ -283,7 +283,7 @@ def free_lower_bound(problem: Problem, cost: float, n: int = 601, iterations: in
     workspace grown until :func:`leave_bound` reaches ``cost`` (a known path's cost, so that leaving
     cannot pay), with the spacing of an n-node grid across the workspace and
     at most ``max_grid`` nodes a side; the bound is the lesser of the two, so it holds whatever ``cost`` is."""
-    from mintex.problem.spec import grid_points, grown
+    from mintex.problem.domain import grid_points, grown
 
     d0 = edge_distance(problem.workspace, problem.x0) + edge_distance(problem.workspace, problem.xf)
     grow = max(0.0, 0.5 * (cost / floor_rate(problem) - d0)) if np.isfinite(cost) else 0.0

@@ -71,7 +71,7 @@ def sampled(field, workspace, n: int, times=None):
 
 
 # The rectangle of every grid preset (grid:<field>@N, random-grid, radar): the paper's workspace grown
-# by mintex.problem.spec.DOMAIN_MARGIN of its side on every side, the domain solvers use without the box
+# by mintex.problem.domain.DOMAIN_MARGIN of its side on every side, the domain solvers use without the box
 # constraint.  Outside a grid the field is clamped to its edge values (its gradient jumps to 0 there), so
 # a grid of the workspace alone would change the unconstrained problem: measured on a radar map of
 # [-15, 15]^2, the cheapest routes ran just outside it, where collocation and reference did not converge.

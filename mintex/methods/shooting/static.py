@@ -28,7 +28,7 @@ if TYPE_CHECKING:
 
 class GraphSeed:
     """A cheap global guess of the optimal path: Dijkstra on a 16-connected grid of the workspace (of
-    :func:`mintex.problem.spec.solve_domain` without the box constraint; edge weight = length x (lam + c
+    :func:`mintex.problem.domain.solve_domain` without the box constraint; edge weight = length x (lam + c
     at the edge midpoint) / v), built once per field. Its initial direction centres a dense local
     heading fan, which finds the extremals that thread narrow gaps between peaks: there the endpoint
     is so sensitive to psi0 (~1e3 m/rad on the paper field) that a uniform sweep of the whole circle
@@ -40,7 +40,7 @@ class GraphSeed:
     def __init__(self, problem: Problem, n: int = 81):
         from scipy.sparse import coo_matrix
 
-        from mintex.problem.spec import grid_points, solve_domain
+        from mintex.problem.domain import grid_points, solve_domain
 
         box = solve_domain(problem)  # the workspace, or a larger domain without the box constraint
         n = grid_points(n, problem.workspace, box)

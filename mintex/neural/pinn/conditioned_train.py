@@ -52,7 +52,7 @@ def fmm_paths(problem: Problem, starts, goal, n_tau: int, grid: int = 201) -> np
     time-varying field frozen at its time average 0.75 a0) and follows -grad T from every
     start at once.  Fast marching is global, so the paths lie near the globally optimal ones."""
     from mintex.physics import eikonal
-    from mintex.problem.spec import grid_points, solve_domain
+    from mintex.problem.domain import grid_points, solve_domain
 
     box = solve_domain(problem)  # the workspace, or a larger domain without the box constraint
     tt = eikonal.travel_time(problem, grid_points(grid, problem.workspace, box), goal=goal, box=box)
