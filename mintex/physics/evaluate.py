@@ -34,19 +34,19 @@ from mintex.physics.pmp import (
 from mintex.physics.residuals import LOSS_NAMES, hamiltonian, residual_terms
 from mintex.physics.scaling import length_scale, rate_scale, time_scale, units
 from mintex.problem import threat
-from mintex.problem.spec import MISS_TOL_DIVISOR, Problem
+from mintex.problem.spec import Problem, min_pair_distance
 from mintex.problem.trajectory import SolverOutput, Trajectory
 
 N_RESIDUAL_POINTS = 512  # the paper's collocation count
-# A replayed path ending farther than side / MISS_TOL_DIVISOR (mintex.problem.spec) from the goal (or leaving
-# the box by more) is infeasible: 0.05 m on the paper's 30 m workspace, the same fraction on any other.
+# A replayed path ending farther than side / mintex.problem.spec.MISS_TOL_DIVISOR from the goal (or leaving the
+# box by more) is infeasible: 0.05 m on the paper's 30 m workspace, the same fraction on any other.
 # An answer whose own samples leave a constraining box by more than this fraction of its longer side may still
 # be feasible (the miss tolerance bounds its excursion), but it cannot set a trial's best (:func:`may_set_best`):
 # a path allowed out of the box by up to the tolerance is cheaper than the box's optimum, so a solver solving a
 # grown box would otherwise define everyone's delta.  Exact answers keep their samples in the box to round-off.
 BEST_EXCURSION = 1e-6
-# rtol of the replay and of the co-state recovery (DOP853), and their atol in the paper's units: scaled by the
-# problem's units (mintex.physics.scaling.units), so exactly this on the paper's problems.
+# rtol of the co-state recovery (DOP853), and its atol in the paper's units: scaled by the problem's units
+# (mintex.physics.scaling.units), so exactly this on the paper's problems.
 ODE_TOL = 1e-10
 # Scoring's budget: quadrature nodes of the replay (a smooth answer of 201 samples takes about 2,000 on the
 # paper field) and right-hand-side evaluations of the co-state recovery (a few thousand).  An answer that needs
@@ -130,12 +130,6 @@ def paper_cost_flown(problem: Problem, flown: np.ndarray) -> float:
     (``flown``: (N, 3) of t, x1, x2): one grid for every solver, whatever its own sampling."""
     t, x = flown[:, 0], flown[:, 1:]
     return float(np.sum(np.diff(t) * running_cost(problem, x[1:, 0], x[1:, 1], t[1:])))
-
-
-def _state_units(problem: Problem) -> np.ndarray:
-    """The replay state (x1, x2, J)'s units relative to the paper's."""
-    u = units(problem)
-    return np.array([u.length, u.length, u.cost])
 
 
 def replay(problem: Problem, traj: Trajectory, dense: int = 0):
@@ -261,9 +255,9 @@ def residuals(problem: Problem, traj: Trajectory, n: int = N_RESIDUAL_POINTS):
 
 
 def miss_tolerance(workspace) -> float:
-    """The default feasibility tolerance [m]: the workspace's longer side / MISS_TOL_DIVISOR
-    (exactly 0.05 for the paper's [-15, 15]^2)."""
-    return length_scale(workspace) / MISS_TOL_DIVISOR
+    """The default feasibility tolerance [m]: the workspace's longer side / MISS_TOL_DIVISOR (exactly 0.05 for
+    the paper's [-15, 15]^2), which is also the least start-goal distance the spec accepts."""
+    return min_pair_distance(workspace)
 
 
 def evaluate(problem: Problem, traj: Trajectory | None, miss_tol: float | None = None) -> Evaluation:

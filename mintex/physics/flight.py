@@ -52,7 +52,7 @@ def gauss_rule(n: int):
     return xi, w, np.linalg.solve(vander.T, integ.T).T
 
 
-def length_scale(field) -> float:
+def threat_length(field) -> float:
     """The shortest length over which the threat changes: the narrowest peak's sigma, or the grid's step."""
     if field.grid is not None:
         x1, x2 = field.grid.axes()
@@ -61,7 +61,7 @@ def length_scale(field) -> float:
     return float(1.0 / math.sqrt(max(np.linalg.eigvalsh(lam).max(), 1e-300))) if lam.size else math.inf
 
 
-def time_scale(field) -> float:
+def threat_time(field) -> float:
     """The shortest time over which a time-varying threat changes (inf for a static field)."""
     if not field.time_varying:
         return math.inf
@@ -101,9 +101,9 @@ def _panels(problem: Problem, heading, knots: np.ndarray):
     h = np.diff(knots)
     psi = heading(knots)
     turn = np.abs(np.diff(psi))
-    span = problem.speed * h / length_scale(problem.field)
+    span = problem.speed * h / threat_length(problem.field)
     m = np.maximum.reduce([np.ones_like(h), np.ceil(turn / TURN_PER_PANEL), np.ceil(span / SPAN_PER_PANEL),
-                           np.ceil(h / (0.5 * time_scale(problem.field)))])
+                           np.ceil(h / (0.5 * threat_time(problem.field)))])
     m = m.astype(np.int64)
     idx = np.repeat(np.arange(h.size), m)
     j = np.arange(idx.size) - np.repeat(np.cumsum(m) - m, m)
