@@ -25,7 +25,8 @@ import numpy as np
 
 from mintex.problem.domain import grid_margin_warning
 from mintex.problem.loader import load_field_spec
-from mintex.problem.spec import MISS_TOL_DIVISOR, Problem, ProblemError, min_pair_distance
+from mintex.problem.pairs import load_pairs, make_pairs
+from mintex.problem.spec import MISS_TOL_DIVISOR, ProblemError, min_pair_distance
 from mintex.run import executors
 from mintex.run import solvers as registry
 from mintex.run.cli import ArgumentParser, UsageError, run_main
@@ -38,10 +39,10 @@ from mintex.run.variants import select_solvers, solver_config, variant
 PRESETS = ("fast", "paper", "smoke")
 DEFAULT_TIMEOUT = 120.0  # seconds per solve; the paper's Gekko runs took 10-600 s on an M1
 # Run-identity keys: --resume refuses a run folder whose stored values differ.
-IDENTITY_KEYS = ("problem", "seed", "min_separation", "goal", "solvers", "solver_presets", "options",
+IDENTITY_KEYS = ("problem", "seed", "min_separation", "goal", "pairs", "solvers", "solver_presets", "options",
                  "timeout", "build_timeout", "paper_baselines", "repeats", "seeding")
 # the value of a key a stored config.json lacks
-IDENTITY_DEFAULTS = {"repeats": 1, "seeding": {}, "build_timeout": None}
+IDENTITY_DEFAULTS = {"repeats": 1, "seeding": {}, "build_timeout": None, "pairs": None}
 
 
 # ---------------------------------------------------------------------------------------
@@ -53,7 +54,8 @@ def build_parser() -> ArgumentParser:
                                "its workspace excursion) is within the workspace's longer side / "
                                f"{MISS_TOL_DIVISOR} (0.05 m on the paper's 30 m workspace), recorded in metres "
                                "as the row's miss_tol.")
-    ap.add_argument("--trials", type=int, default=50, help="number of endpoint pairs (default 50)")
+    ap.add_argument("--trials", type=int, default=None,
+                    help="number of endpoint pairs (default 50, or every pair of --pairs)")
     ap.add_argument("--field", default="paper-static",
                     help="field preset (paper-static, paper-time-varying, random:SEED, random-tv:SEED) "
                          "or a problem/field JSON file (default paper-static)")
@@ -75,6 +77,10 @@ def build_parser() -> ArgumentParser:
                          "only frames the pairs (default: the problem file's box_constraint, true for presets)")
     ap.add_argument("--goal", type=float, nargs=2, metavar=("X1", "X2"),
                     help="fix the goal of every pair (only starts are sampled)")
+    ap.add_argument("--pairs", metavar="FILE|NAME",
+                    help="the endpoint pairs instead of sampled ones: a JSON file [[[x1, x2], [y1, y2]], ...] "
+                         "(start, goal), or a named set (drift-9: the follow-up's 48 starts to (0, 0)); "
+                         "--trials takes the first")
     ap.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT,
                     help=f"hard limit per solve in seconds (default {DEFAULT_TIMEOUT:g})")
     ap.add_argument("--build-timeout", type=float, default=None,
@@ -102,25 +108,6 @@ def build_parser() -> ArgumentParser:
     return ap
 
 
-def make_pairs(problem: Problem, trials: int, seed: int, min_sep: float, goal) -> np.ndarray:
-    """Seeded pairs (mintex.problem.pairs.sample_pairs); with a fixed goal, the starts of the seeded
-    draw that lie at least min_sep from it (prefix-stable in the number of trials)."""
-    from mintex.problem.pairs import sample_pairs
-
-    if goal is None:
-        return sample_pairs(problem.workspace, trials, seed, min_sep)
-    g = np.asarray(goal, dtype=float)
-    m = max(16, 4 * trials)
-    while True:
-        draw = sample_pairs(problem.workspace, m, seed, min_sep)
-        starts = [p[0] for p in draw if np.linalg.norm(p[0] - g) >= min_sep]
-        if len(starts) >= trials:
-            return np.array([[s, g] for s in starts[:trials]]).reshape(trials, 2, 2)
-        if m > 1_000_000:
-            raise ValueError(f"too few starts at least {min_sep:g} m from the goal")
-        m *= 4
-
-
 def check_dask(address: str) -> None:
     try:
         import distributed  # noqa: F401
@@ -136,7 +123,7 @@ def check_dask(address: str) -> None:
 
 def check_numbers(args) -> None:
     """UsageError for an out-of-range count, seed or limit, or a conflicting executor choice."""
-    if args.trials < 1:
+    if args.trials is not None and args.trials < 1:
         raise UsageError(f"--trials {args.trials}: must be >= 1")
     if args.repeats < 1:
         raise UsageError(f"--repeats {args.repeats}: must be >= 1")
@@ -202,6 +189,8 @@ def resolve(args) -> dict:
         raise UsageError(f"--min-separation {min_sep:g}: must exceed {least:.3g} m, the least distance between "
                          f"start and goal the problem accepts (the workspace's longer side / {MISS_TOL_DIVISOR})")
     goal = None
+    if args.pairs is not None and (args.goal is not None or args.min_separation is not None):
+        raise UsageError(f"--pairs and {'--goal' if args.goal is not None else '--min-separation'}: choose one")
     if args.goal is not None:
         goal = [float(v) for v in args.goal]
         try:  # the goal checked with whichever of the file's endpoints lies farther from it
@@ -209,17 +198,30 @@ def resolve(args) -> dict:
             problem.with_endpoints(far, goal)
         except ProblemError as exc:
             raise UsageError(f"--goal: {exc}") from None
-    try:
-        pairs = make_pairs(problem, args.trials, args.seed, min_sep, goal)
-    except ValueError as exc:
-        raise UsageError(f"--min-separation {min_sep:g}: {exc}") from None
+    if args.pairs is not None:
+        try:
+            pairs = load_pairs(args.pairs, problem)
+        except ProblemError as exc:
+            raise UsageError(f"--pairs {exc}") from None
+        if args.trials is not None and args.trials > len(pairs):
+            raise UsageError(f"--trials {args.trials}: --pairs {args.pairs} holds {len(pairs)} pairs")
+        given = {"source": args.pairs, "values": pairs.tolist()}  # the whole set: identity under --resume
+        args.trials = len(pairs) if args.trials is None else args.trials
+        pairs = pairs[:args.trials]
+    else:
+        given, args.trials = None, 50 if args.trials is None else args.trials
+        try:
+            pairs = make_pairs(problem, args.trials, args.seed, min_sep, goal)
+        except ValueError as exc:
+            raise UsageError(f"--min-separation {min_sep:g}: {exc}") from None
     names, options = select_solvers(args.solvers, args.option, args.exclude)
     solver_part, presets = solver_config(args, names, options)
     free = "" if problem.box_constraint else "-nobox"
     out = Path(args.out) if args.out else Path("runs") / f"{field_name}-{args.preset}{free}"
     config = {
         "field": args.field, "problem": problem.to_json(), "trials": args.trials, "seed": args.seed,
-        "min_separation": min_sep, "goal": goal, "preset": args.preset, **solver_part,
+        "min_separation": min_sep, "goal": goal,
+        "pairs": given, "preset": args.preset, **solver_part,
         "timeout": args.timeout,
         "build_timeout": args.build_timeout, "workers": args.workers, "dask": args.dask,
         "parallel": bool(args.workers > 1 or args.dask), "out": str(out),

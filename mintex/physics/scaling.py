@@ -43,8 +43,11 @@ def time_scale(problem: Problem) -> float:
 
 
 def rate_scale(problem: Problem) -> float:
-    """lam + (lower bound of the threat): the least running cost, > 0 for every valid problem."""
-    return problem.lam + problem.field.lower_bound()
+    """lam + (lower bound of the threat): the least running cost; where that is 0 (lam = 0 on a field of
+    positive peaks, :meth:`mintex.problem.spec.Field.positive_peaks`), the highest peak's |scale * a0|."""
+    low = problem.lam + problem.field.lower_bound()
+    f = problem.field
+    return low if low > 0 else max(abs(f.scale * r.a0) for r in f.rbf)
 
 
 def factor(ratio: float) -> float:
@@ -110,14 +113,16 @@ def rescaled(problem: Problem, length: float, time: float = 1.0, rate: float = 1
 
     Centres and the workspace scale by ``length``, Lambda by 1 / length^2, v by length / time.
     Time-varying peaks w(t) = (a0/2)(1.5 + cos(a0 t)) keep their shape in the new time with
-    a0 / time and the field's scale times rate * time."""
+    a0 / time and the field's scale times rate * time; moving peaks keep a0, their frequencies become
+    omega / time and their centre offsets scale by ``length``."""
     for name, k in (("length", length), ("time", time), ("rate", rate)):
         if not (math.isfinite(k) and k > 0):
             raise ValueError(f"{name} = {k!r}: must be a finite positive number")
     f = problem.field
-    tv = f.time_varying
+    tv = f.time_varying and not f.moving  # the paper's law: a0 is the weight and the frequency
     peaks = tuple(RBF(r.a0 / time if tv else r.a0, _times(r.center, length),
-                      _matrix(np.asarray(r.Lambda) / (length * length))) for r in f.rbf)
+                      _matrix(np.asarray(r.Lambda) / (length * length)),
+                      None if r.motion is None else r.motion.scaled(length, time)) for r in f.rbf)
     if f.grid is not None:  # c = base + scale s(x, t): the values keep, the axes and frame times scale
         field = Field(f.kind, (), f.base * rate, f.scale * rate, f.grid.scaled(length, time))
     else:
@@ -184,8 +189,8 @@ def _linear_map(problem: Problem, point, matrix: np.ndarray, box) -> Problem:
     """Apply the orthogonal map x -> matrix x (``point`` does it on a pair exactly) to the field,
     endpoints and workspace (``box`` maps the box)."""
     f = problem.field
-    peaks = tuple(RBF(r.a0, point(r.center), _matrix(matrix @ np.asarray(r.Lambda) @ matrix.T))
-                  for r in f.rbf)
+    peaks = tuple(RBF(r.a0, point(r.center), _matrix(matrix @ np.asarray(r.Lambda) @ matrix.T),
+                      None if r.motion is None else r.motion.mapped(matrix)) for r in f.rbf)
     field = dataclasses.replace(f, rbf=peaks, grid=None if f.grid is None else f.grid.mapped(matrix))
     return Problem(box(problem.workspace), problem.speed, problem.lam, field,
                    point(problem.start), point(problem.goal), problem.box_constraint)

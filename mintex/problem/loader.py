@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from mintex.problem.gridmaps import load_values
-from mintex.problem.presets import field_preset, paper_problem
+from mintex.problem.presets import field_preset, paper_problem, problem_preset
 from mintex.problem.spec import Field, Problem, ProblemError
 
 MAX_FILE_BYTES = 2**20  # a problem with the most peaks allowed (MAX_PEAKS) is about 20 kB of JSON; a large
@@ -128,12 +128,14 @@ def load_problem(path: str | Path) -> Problem:
 def load_field_spec(spec: str, flag: str = "--field") -> tuple[Problem, str]:
     """The problem of a command-line field spec, and a short name for it (for run folders).
 
-    A field preset name gives the paper's problem on that field. An existing path, or a name
+    A field preset name gives the paper's problem on that field (a problem preset, ``drift-9``, its own
+    problem: :data:`mintex.problem.presets.PROBLEM_PRESETS`). An existing path, or a name
     ending in ``.json``, is read as a JSON file holding a problem, or a field (then placed in the
     paper's problem). Errors start with ``flag`` and the spec."""
     path = Path(spec)
     if not (spec.endswith(".json") or path.exists()):
-        return paper_problem(field_preset(spec, flag)), spec.replace(":", "-")
+        fixed = problem_preset(spec)
+        return fixed or paper_problem(field_preset(spec, flag)), spec.replace(":", "-")
     source = _source(path)
     try:
         obj = read_json(path)

@@ -6,10 +6,13 @@ the workspace shrunk by ``margin`` on every side, redrawn (as a pair) until
 side (a third and a thirtieth: 10 m and 1 m on the paper's 30 m workspace), so the same problem
 in other units gets the same pairs in those units.  The same (workspace, n, seed,
 min_separation, margin) always gives the same pairs, and the first k pairs of a
-longer draw equal a shorter draw's.
+longer draw equal a shorter draw's.  :func:`make_pairs` adds a fixed goal; :func:`load_pairs` reads given
+pairs (a JSON file or a named set, :data:`mintex.problem.presets.PAIR_SETS`), each checked by the problem.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 
@@ -56,3 +59,48 @@ def sample_pairs(workspace, n: int, seed: int = 0, min_separation: float | None 
             out[k] = pair
             k += 1
     return out
+
+
+def make_pairs(problem, trials: int, seed: int, min_sep: float, goal) -> np.ndarray:
+    """Seeded pairs (mintex.problem.pairs.sample_pairs); with a fixed goal, the starts of the seeded
+    draw that lie at least min_sep from it (prefix-stable in the number of trials)."""
+    if goal is None:
+        return sample_pairs(problem.workspace, trials, seed, min_sep)
+    g = np.asarray(goal, dtype=float)
+    m = max(16, 4 * trials)
+    while True:
+        draw = sample_pairs(problem.workspace, m, seed, min_sep)
+        starts = [p[0] for p in draw if np.linalg.norm(p[0] - g) >= min_sep]
+        if len(starts) >= trials:
+            return np.array([[s, g] for s in starts[:trials]]).reshape(trials, 2, 2)
+        if m > 1_000_000:
+            raise ValueError(f"too few starts at least {min_sep:g} m from the goal")
+        m *= 4
+
+
+def load_pairs(spec: str, problem) -> np.ndarray:
+    """The pairs (N, 2, 2) of a named set or a JSON file of [[start, goal], ...], every pair a valid problem
+    with ``problem``'s field (ProblemError naming the file or set, and the pair's index, otherwise)."""
+    from mintex.problem.loader import read_json
+    from mintex.problem.presets import PAIR_SETS, pair_set
+    from mintex.problem.spec import ProblemError
+
+    named = pair_set(spec)
+    if named is None and not (spec.endswith(".json") or Path(spec).exists()):
+        raise ProblemError(f"{spec}: neither a JSON file nor a named pair set ({', '.join(PAIR_SETS)})")
+    raw = named.tolist() if named is not None else read_json(spec)
+    if not isinstance(raw, list) or not raw:
+        raise ProblemError(f"{spec}: expected a non-empty JSON array of [start, goal] pairs")
+    out = []
+    for k, pair in enumerate(raw):
+        ok = isinstance(pair, list) and len(pair) == 2 and all(
+            isinstance(p, list) and len(p) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                        for v in p) for p in pair)
+        if not ok:
+            raise ProblemError(f"{spec}: pair [{k}] = {str(pair)[:60]}: expected [[x1, x2], [y1, y2]]")
+        try:
+            problem.with_endpoints(*pair)
+        except ProblemError as exc:
+            raise ProblemError(f"{spec}: pair [{k}]: {exc}") from None
+        out.append(pair)
+    return np.array(out, dtype=float).reshape(-1, 2, 2)

@@ -25,13 +25,12 @@ import numpy as np
 
 from mintex.problem import threat
 from mintex.problem.gridfield import Grid, GridError, grid_from_json
+from mintex.problem.motion import Motion
+from mintex.problem.values import MAX_MAGNITUDE, ProblemError, _fmt, _keys, _number, _vector
 
 FIELD_KINDS = ("static", "time_varying")
 # Peak-amplitude multiplier range of the time-varying form (a0/2)(1.5 + cos(a0 t)) / a0.
 TV_AMPLITUDE_RANGE = (0.25, 1.25)
-# Largest magnitude of any number, and of any scale derived from them: products of two such
-# scales (as solvers and residuals form) stay far below the float range (1.8e308).
-MAX_MAGNITUDE = 1e100
 # Most peaks in a field. Measured on the paper problem (one solve, 2 busy cores): 100 peaks take
 # collocation 32 s / 0.55 GB and reference 82 s / 1.8 GB; 1000 peaks take collocation over 300 s / 4.5 GB.
 MAX_PEAKS = 100
@@ -43,73 +42,29 @@ MAX_PEAKS = 100
 MISS_TOL_DIVISOR = 600
 
 
-class ProblemError(ValueError):
-    """Invalid problem input; the message is one line and names the offending key."""
-
-
-def _fmt(value: Any) -> str:
-    """A short one-line rendering of a (JSON) value for an error message."""
-    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 10**100:
-        return f"{'-' if value < 0 else ''}~1e+{int(math.log10(abs(value)))}"
-    try:
-        text = json.dumps(value.tolist() if isinstance(value, np.ndarray) else value)
-    except (TypeError, ValueError, RecursionError):  # not JSON, an int too long to print, too deep
-        text = f"<{type(value).__name__}>"
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
-def _name(key: str) -> str:
-    """A JSON object key as it appears in a key path (quoted unless a plain short name)."""
-    return key if key.isidentifier() and len(key) <= 40 else _fmt(key)
-
-
-def _number(value: Any, key: str, *, positive: bool = False, nonneg: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ProblemError(f"{key} = {_fmt(value)}: expected a number")
-    if isinstance(value, int) and abs(value) > MAX_MAGNITUDE:  # also those too large for a float
-        raise ProblemError(f"{key} = {_fmt(value)}: magnitude must be <= {MAX_MAGNITUDE:g}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ProblemError(f"{key} = {value}: must be finite")
-    if abs(value) > MAX_MAGNITUDE:
-        raise ProblemError(f"{key} = {value:g}: magnitude must be <= {MAX_MAGNITUDE:g}")
-    if positive and value <= 0:
-        raise ProblemError(f"{key} = {value}: must be > 0")
-    if nonneg and value < 0:
-        raise ProblemError(f"{key} = {value}: must be >= 0")
-    return value
-
-
-def _vector(value: Any, key: str, n: int = 2) -> tuple[float, ...]:
-    if not isinstance(value, (list, tuple)) or len(value) != n:
-        raise ProblemError(f"{key} = {_fmt(value)}: expected a list of {n} numbers")
-    return tuple(_number(v, f"{key}[{i}]") for i, v in enumerate(value))
-
-
-def _keys(obj: Any, key: str, required: set[str], optional: set[str] = frozenset()) -> None:
-    if not isinstance(obj, dict):
-        raise ProblemError(f"{key or 'problem'} = {_fmt(obj)}: expected a JSON object")
-    prefix = f"{key}." if key else ""
-    for k in sorted(required - obj.keys()):
-        raise ProblemError(f"{prefix}{k}: missing key")
-    for k in sorted(obj.keys() - required - optional):
-        raise ProblemError(f"{prefix}{_name(k)}: unknown key")
-
-
 @dataclass(frozen=True)
 class RBF:
-    """One Gaussian peak a0 * exp(-1/2 (x-center)^T Lambda (x-center))."""
+    """One Gaussian peak a0 * exp(-1/2 (x-center)^T Lambda (x-center)); with a ``motion``
+    (:mod:`mintex.problem.motion`, time-varying fields only) its weight and centre follow given series of t."""
 
     a0: float
     center: tuple[float, float]
     Lambda: tuple[tuple[float, float], tuple[float, float]]
+    motion: Motion | None = None
 
     def to_json(self) -> dict:
-        return {"a0": self.a0, "center": list(self.center), "Lambda": [list(r) for r in self.Lambda]}
+        obj = {"a0": self.a0, "center": list(self.center), "Lambda": [list(r) for r in self.Lambda]}
+        return obj if self.motion is None else {**obj, "motion": self.motion.to_json()}
+
+    def weight_range(self, kind: str) -> tuple[float, float]:
+        """Bounds of w(t) / a0: 1 (static), the paper's TV_AMPLITUDE_RANGE, or the motion's."""
+        if self.motion is not None:
+            return self.motion.weight_range()
+        return TV_AMPLITUDE_RANGE if kind == "time_varying" else (1.0, 1.0)
 
     @staticmethod
     def from_json(obj: Any, key: str) -> RBF:
-        _keys(obj, key, {"a0", "center", "Lambda"})
+        _keys(obj, key, {"a0", "center", "Lambda"}, {"motion"})
         a0 = _number(obj["a0"], f"{key}.a0")
         center = _vector(obj["center"], f"{key}.center")
         lam = obj["Lambda"]
@@ -121,14 +76,16 @@ class RBF:
             raise ProblemError(f"{key}.Lambda = {_fmt(lam)}: must be symmetric")
         if np.linalg.eigvalsh(m).min() <= 0:
             raise ProblemError(f"{key}.Lambda = {_fmt(lam)}: must be positive definite")
-        return RBF(a0, center, rows)  # type: ignore[arg-type]
+        motion = Motion.from_json(obj["motion"], f"{key}.motion") if "motion" in obj else None
+        return RBF(a0, center, rows, motion)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
 class Field:
     """A threat field c(x, t) = base + scale * sum_i w_i(t) a0_i exp(-1/2 (x-a_i)^T L_i (x-a_i)).
 
-    Static: w_i = 1.  Time-varying: w_i(t) = (1.5 + cos(a0_i t)) / 2.  Or, with ``grid`` (and no
+    Static: w_i = 1.  Time-varying: w_i(t) = (1.5 + cos(a0_i t)) / 2, or, for moving peaks (every peak
+    has a ``motion``, :mod:`mintex.problem.motion`), 1 + S_a(t) with a drifting centre.  Or, with ``grid`` (and no
     peaks), c = base + scale * s(x, t), s the spline of the grid's values (:mod:`mintex.problem.gridfield`).
     Evaluation (value, gradient, time derivative) lives in :mod:`mintex.problem.threat`, written once
     for numpy, torch and CasADi; the methods here are numpy conveniences.
@@ -143,14 +100,20 @@ class Field:
     @property
     def level(self) -> float:
         """The threat level solvers scale by (their unit of lam + c): ``base`` for peaks (the flat
-        field), base + scale * the mean grid value for a gridded field."""
-        if self.grid is None:
-            return self.base
+        field; with no positive base, the highest peak's |scale * a0|), base + scale * the mean grid value
+        for a gridded field."""
+        if self.grid is None:  # a field of positive peaks on no base: its highest peak
+            return self.base if self.base > 0 or not self.rbf else max(abs(self.scale * r.a0) for r in self.rbf)
         return self.base + self.scale * float(self.grid.values.mean())
 
     @property
     def time_varying(self) -> bool:
         return self.kind == "time_varying"
+
+    @property
+    def moving(self) -> bool:
+        """Its peaks carry motions (then every peak does)."""
+        return any(r.motion is not None for r in self.rbf)
 
     @cached_property
     def arrays(self) -> dict[str, np.ndarray]:
@@ -168,8 +131,18 @@ class Field:
             if self.scale >= 0:
                 return self.base + self.scale * self.grid.spline.refined_min()
             return self.base + self.scale * float(self.grid.spline.coef.max())
-        amp = TV_AMPLITUDE_RANGE[1] if self.time_varying else 1.0
-        return self.base + sum(min(0.0, self.scale * r.a0) * amp for r in self.rbf)
+        return self.base + sum(min(0.0, *(self.scale * r.a0 * m for m in r.weight_range(self.kind)))
+                               for r in self.rbf)
+
+    def positive_peaks(self) -> bool:
+        """c > 0 at every point and time, though perhaps not bounded away from 0: base >= 0 and peaks (no
+        grid) whose weights scale * a0 * w(t) / a0 never go negative, one at least positive.  Gaussians are
+        positive everywhere, so c vanishes only where every peak's weight does at the same instant; the
+        spec accepts lam = 0 with such a field (README, "File format": the running cost)."""
+        if self.grid is not None or not self.rbf or self.base < 0:
+            return False
+        lows = [min(self.scale * r.a0 * m for m in r.weight_range(self.kind)) for r in self.rbf]
+        return min(lows) >= 0 and any(self.scale * r.a0 > 0 for r in self.rbf)
 
     def threat(self, x, t=0.0):
         return threat.value(self, np.asarray(x, float)[..., 0], np.asarray(x, float)[..., 1], t)
@@ -212,6 +185,13 @@ class Field:
         if len(obj["rbf"]) > MAX_PEAKS:
             raise ProblemError(f"{key}.rbf: {len(obj['rbf'])} peaks; at most {MAX_PEAKS} are supported")
         rbf = tuple(RBF.from_json(r, f"{key}.rbf[{i}]") for i, r in enumerate(obj["rbf"]))
+        moving = [r.motion is not None for r in rbf]
+        if any(moving) and kind != "time_varying":
+            raise ProblemError(f"{key}.rbf[{moving.index(True)}].motion: moving peaks need "
+                               f"kind time_varying, not {kind}")
+        if any(moving) and not all(moving):
+            raise ProblemError(f"{key}.rbf[{moving.index(False)}]: every peak of a field with moving peaks "
+                               "needs a motion (\"motion\": {} keeps it fixed)")
         base = _number(obj.get("base", 1.0), f"{key}.base")
         scale = _number(obj.get("scale", 5.0), f"{key}.scale")
         field = Field(kind, rbf, base, scale)
@@ -241,10 +221,10 @@ class Problem:
             raise ProblemError(f"box_constraint = {_fmt(self.box_constraint)}: expected true or false")
         if self.field.grid is not None:
             self._check_grid()
-        if self.lam + self.field.lower_bound() <= 0:
+        if not (self.lam + self.field.lower_bound() > 0 or self.field.positive_peaks()):
             raise ProblemError(
-                f"lam = {self.lam}: lam + (lower bound of the field) must be > 0, "
-                "otherwise the running cost can vanish and the problem is degenerate")
+                f"lam = {self.lam}: lam + (lower bound of the field) must be > 0, or the field a base >= 0 plus "
+                "peaks of positive weight (c > 0 everywhere), otherwise the running cost can vanish")
         for name in ("start", "goal"):
             pt = getattr(self, name)
             for i, (lo, hi) in enumerate(self.workspace):
@@ -280,12 +260,17 @@ class Problem:
             c_max = abs(f.base) + big[0, 0, 0]
             grad, rate = big[1, 0, 0] + big[0, 1, 0], big.get((0, 0, 1), 0.0)
         else:
-            amp = TV_AMPLITUDE_RANGE[1] if f.time_varying else 1.0
-            weights = [abs(f.scale * r.a0) * amp for r in f.rbf]  # largest |scale * w_i(t)|
+            # largest |scale * w_i(t)|
+            weights = [abs(f.scale * r.a0) * max(map(abs, r.weight_range(f.kind))) for r in f.rbf]
             c_max = abs(f.base) + sum(weights)
             # |grad exp(-q/2)| <= sqrt(largest eigenvalue of Lambda) <= sqrt(trace Lambda)
-            grad = sum(w * math.sqrt(abs(r.Lambda[0][0]) + abs(r.Lambda[1][1])) for w, r in zip(weights, f.rbf))
-            rate = sum(w * abs(r.a0) for w, r in zip(weights, f.rbf)) if f.time_varying else 0.0
+            sharp = [math.sqrt(abs(r.Lambda[0][0]) + abs(r.Lambda[1][1])) for r in f.rbf]
+            grad = sum(w * s for w, s in zip(weights, sharp))
+            if f.moving:  # |dw/dt| g + w |grad g| |centre'|
+                rate = sum(abs(f.scale * r.a0) * r.motion.weight_rate() + w * s * r.motion.centre_speed()
+                           for w, s, r in zip(weights, sharp, f.rbf))
+            else:
+                rate = sum(w * abs(r.a0) for w, r in zip(weights, f.rbf)) if f.time_varying else 0.0
         diagonal = math.hypot(*(hi - lo for lo, hi in self.workspace))
         crossing = diagonal / self.speed if self.speed > 0 else math.inf
         scales = [
