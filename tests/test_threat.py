@@ -8,7 +8,7 @@ import torch
 from mintex.problem import threat
 from mintex.problem.presets import field_preset
 
-FIELDS = ["paper-static", "paper-time-varying", "random:7", "random-tv:7"]
+FIELDS = ["paper-static", "paper-time-varying", "random:7", "random-tv:7", "drift-9"]
 rng = np.random.default_rng(0)
 X = rng.uniform(-15, 15, size=(64, 2))
 T = rng.uniform(0, 5, size=64)

@@ -198,7 +198,7 @@ class Field:
         if field.lower_bound() < 0:
             raise ProblemError(
                 f"{key} can go negative (lower bound {field.lower_bound():.4g}): "
-                "raise base or make the peaks' scale*a0 non-negative")
+                "raise base, or keep the peaks' weights scale*a0*w(t) non-negative")
         return field
 
 
