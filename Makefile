@@ -4,7 +4,7 @@ STAMP   := .venv/.installed
 TRIALS  ?= 50
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test lint benchmark benchmark-static benchmark-tv benchmark-box benchmark-box-static benchmark-box-tv benchmark-x0 benchmark-paper benchmark-paper-readings benchmark-published benchmark-published-screen benchmark-repeats bench-evaluate \
+.PHONY: install test lint benchmark benchmark-static benchmark-tv benchmark-box benchmark-box-static benchmark-box-tv benchmark-x0 benchmark-paper benchmark-paper-readings benchmark-published benchmark-published-screen benchmark-drift benchmark-repeats bench-evaluate \
         reports smoke bench-classical bench-conditioned bench-invariance bench-grid-cost benchmark-pinn benchmark-pinn-static benchmark-pinn-tv \
         benchmark-pinn-nobox benchmark-pinn-nobox-static benchmark-pinn-nobox-tv clean
 
@@ -100,6 +100,15 @@ benchmark-published: $(STAMP)
 # its table (runs/published/summary.md).
 benchmark-published-screen: $(STAMP)
 	$(PY) benchmarks/published.py screen --workers $(WORKERS) --out runs/published
+
+# The follow-up's moving threat (drift-9: 9 drifting peaks, v = 3, lam = 0, no box) from its 48 starts to (0, 0),
+# beside the authors' published shooting runs (benchmarks/data/drift9): six solvers, about 2 CPU hours
+# (pinn and pinn-shooting take ~55 s a start); resumable. The report: runs/drift-9/drift9/drift9.md.
+DRIFT_SOLVERS := reference,collocation,ponn,shooting-scipy,pinn,pinn-shooting
+benchmark-drift: $(STAMP)
+	$(PY) -m mintex.compare --field drift-9 --pairs drift-9 --solvers $(DRIFT_SOLVERS) --workers $(WORKERS) \
+		--timeout 900 --resume --out runs/drift-9
+	$(PY) benchmarks/drift.py report runs/drift-9
 
 # 3 trials, smoke preset, all solvers, then the report (replaced on every run). The goal is
 # fixed so that pinn-x0 and nn-x0 train once instead of once per trial; Gekko (no smoke preset) gets one guess.

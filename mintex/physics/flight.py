@@ -62,11 +62,17 @@ def threat_length(field) -> float:
 
 
 def threat_time(field) -> float:
-    """The shortest time over which a time-varying threat changes (inf for a static field)."""
+    """The shortest time over which a time-varying threat changes (inf for a static field; for moving peaks
+    the shorter of 1 / the fastest frequency and the narrowest sigma / the fastest centre's speed)."""
     if not field.time_varying:
         return math.inf
     if field.grid is not None:
         return float(np.diff(field.grid.times).min()) if len(field.grid.times) > 1 else math.inf
+    if field.moving:  # the fastest term, and the time a peak's centre takes to cross its own width
+        omega = max(r.motion.frequency() for r in field.rbf)
+        drift = max(r.motion.centre_speed() for r in field.rbf)
+        return float(min(1.0 / omega if omega > 0 else math.inf,
+                         threat_length(field) / drift if drift > 0 else math.inf))
     a0 = np.abs(field.arrays["a0"])
     return float(1.0 / a0.max()) if a0.size and a0.max() > 0 else math.inf
 
