@@ -63,6 +63,7 @@ class ShootingGekko(Solver):
     # detour and the straight line over the peak), so a copy in the paper's units would not make it invariant.
     nondimensional = False
     handles = ("static",)
+    pontryagin, box_kinds = True, ()
     requires = ("gekko", "casadi", "scipy")
     description = "the paper's baseline: reduced heading TPBVP in Gekko (local IPOPT), multiple psi0 guesses"
     config_class = GekkoOptions

@@ -32,6 +32,7 @@ class ShootingScipy(Solver):
     name = "shooting-scipy"
     order, paper_baseline_rank, plot_rank = 1, 2, 7  # ranks: see mintex.run.solvers.Solver
     handles = ("static", "time_varying")
+    pontryagin, box_kinds = True, ("static",)  # the wall sweep is static only
     requires = ("scipy", "casadi")
     description = "indirect PMP shooting: heading sweep + graph-seeded multiple shooting, Newton, least_squares"
     config_class = ShootingOptions

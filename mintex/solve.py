@@ -96,11 +96,15 @@ def build_parser() -> ArgumentParser:
 
 
 def list_solvers() -> None:
+    """One line per solver: the field kinds it handles, those it solves with the box constraint (walls
+    included; a Pontryagin method elsewhere keeps only extremals that stay inside), availability, description."""
+    print(f"{'solver':16s} {'fields':22s} {'with the box':22s} state  description")
     for e in solvers.entries(include_broken=True):
         state = "available" if e.available else f"unavailable ({e.reason})"
         handles = ",".join(e.handles) or "-"
+        box = ",".join(k for k in e.handles if e.cls.solves_box(k)) or "none" if e.cls else "-"
         desc = e.cls.description if e.cls else ""
-        print(f"{e.name:16s} {handles:22s} {state}  {desc}")
+        print(f"{e.name:16s} {handles:22s} {box:22s} {state}  {desc}")
 
 
 def main(argv=None) -> int:

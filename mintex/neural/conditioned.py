@@ -259,6 +259,7 @@ class NnPair(_Supervised):
 class PinnX0(_PhysicsInformed):
     name = "pinn-x0"
     order, plot_rank = 7, 1  # ranks: see mintex.run.solvers.Solver
+    pontryagin, box_kinds = True, ()
     kind = "x0"
     description = ("PINN conditioned on the start (one field and goal): fast-marching warm start (preset fast; "
                    "none in line), then every parameter trained on the PMP losses L1, L3-L7 and the path cost J "
@@ -269,6 +270,7 @@ class PinnX0(_PhysicsInformed):
 class PinnPair(_PhysicsInformed):
     name = "pinn-pair"
     order, plot_rank = 8, 0  # ranks: see mintex.run.solvers.Solver
+    pontryagin, box_kinds = True, ()
     kind = "pair"
     description = ("PINN conditioned on start and goal (one field): fast-marching warm start (preset fast; "
                    "none in line), then every parameter trained on the PMP losses L1, L3-L7 and the path cost J "

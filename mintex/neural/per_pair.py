@@ -59,6 +59,7 @@ class _PerPairNetwork(Solver):
 class PinnSolver(_PerPairNetwork):
     name = "pinn"
     order, plot_rank = 4, 2  # ranks: see mintex.run.solvers.Solver
+    pontryagin, box_kinds = True, ()  # the box is a penalty on its path, not a wall-riding search
     presets = ("fast", "paper", "smoke")
     description = ("PINN trained per pair on the PMP conditions L1-L10, every parameter by that loss "
                    "(fast: ours; paper: our reading of the seed paper's recipe, with annealing, that reproduces "

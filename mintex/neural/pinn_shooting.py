@@ -87,6 +87,7 @@ class PinnShooting(Solver):
     name = "pinn-shooting"
     order = 5  # ranks: see mintex.run.solvers.Solver
     handles = ("static", "time_varying")
+    pontryagin, box_kinds = True, ("static",)  # wall arcs: static fields
     requires = ("torch", "scipy", "casadi")
     config_class = PinnShootingOptions
     preset_overrides = {"fast": {}, "smoke": {}}  # the PINN's presets (its own options are the same in both)

@@ -92,6 +92,7 @@ class PonnSolver(Solver):
     name = "ponn"
     order, plot_rank = 11, 9  # ranks: see mintex.run.solvers.Solver
     handles = ("static", "time_varying")
+    pontryagin, box_kinds = True, ()
     requires = ("scipy",)
     description = ("Pontryagin neural network (X-TFC): constrained-expression states, fixed features, "
                    "Gauss-Newton least squares on the PMP residuals")

@@ -83,6 +83,13 @@ class Solver:
     # Build and solve on mintex.physics.scaling.nondimensional(problem), answers mapped back (module docstring).
     # Conditioned networks never do: a model is trained on, and a checkpoint must match, the problem as given.
     nondimensional: ClassVar[bool] = True
+    # The box-constrained problem: the field kinds on which the solver solves it, wall-riding paths included
+    # (None: every kind it handles; a direct method takes the box as bounds). An indirect (Pontryagin) method
+    # sets ``pontryagin``: with the box on, :meth:`run` then says in its answer's message and ``info``
+    # whether the path reaches a wall and, on a kind outside ``box_kinds``, that a wall-riding path may be
+    # cheaper (its extremals are the unconstrained problem's, kept where they stay in the box).
+    box_kinds: ClassVar[tuple[str, ...] | None] = None
+    pontryagin: ClassVar[bool] = False
 
     # The options contract (mintex.run.options.build_config): a dataclass of the options and their defaults, the
     # presets as overrides of those defaults (``presets`` is then their names, in order), the smallest allowed
@@ -168,7 +175,31 @@ class Solver:
         except Exception as exc:  # noqa: BLE001 - a raising solver is a failed row, never a crash
             out = SolverOutput.crashed(exc)
         out.info.setdefault("cpu_s", time.process_time() - cpu)
-        return out
+        return self.wall_label(problem, out) if self.pontryagin and problem.box_constraint else out
+
+    @classmethod
+    def solves_box(cls, kind: str) -> bool:
+        """Whether this solver solves the box-constrained problem on ``kind`` fields (walls included)."""
+        return kind in (cls.handles if cls.box_kinds is None else cls.box_kinds)
+
+    def wall_label(self, problem: Problem, out: SolverOutput) -> SolverOutput:
+        """A Pontryagin answer on the box-constrained problem, labelled: ``info["wall_contact"]`` (the path
+        comes within the miss tolerance of a wall), ``info["wall_search"]`` (this solver seeks wall-riding
+        paths on this field kind) and the message saying both."""
+        from mintex.physics.evaluate import miss_tolerance, wall_clearance
+
+        if out.status != "ok" or out.trajectory is None:
+            return out
+        clear = wall_clearance(problem.workspace, out.trajectory.x)
+        contact = bool(clear <= miss_tolerance(problem.workspace))
+        search = self.solves_box(problem.field.kind)
+        note = "reaches a wall of the box" if contact else f"interior: {clear:.3g} m from the nearest wall"
+        if not search:
+            note += (f"; no wall-riding search on {problem.field.kind} fields, so the box's optimum may be "
+                     "cheaper")
+        info = {**out.info, "wall_contact": contact, "wall_search": search}
+        message = f"{out.message}; {note}" if out.message else note
+        return SolverOutput(out.status, message, out.trajectory, out.iterations, info, out.checkpoints)
 
     def config(self) -> dict:
         """The fully resolved configuration (stored next to results): the preset and ``self.cfg``'s fields,
