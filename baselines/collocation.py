@@ -35,6 +35,9 @@ class CollocationConfig:
     tol: float = 1e-8  # Ipopt tolerance
     checkpoints: bool = True  # record the best solution after each start (SolverOutput.checkpoints)
     sweep: tuple = ()  # coarser meshes solved first, warm-started in turn, as checkpoints (e.g. [10, 25, 50])
+    # A start whose headings do not replay to the goal is solved again on refine x N (0: never), from its own
+    # solution (built on first need): sharp turns and wall-riding stretches need the finer mesh.
+    refine: int = 4
 
 
 @register
@@ -46,7 +49,7 @@ class Collocation(Solver):
     description = "CasADi/Ipopt Hermite-Simpson collocation, free tf, multi-start (fmm, straight, bends)"
     config_class = CollocationConfig
     preset_overrides = {"default": {}, "fast": {"fallback_only": True}}
-    option_bounds = {"N": 2, "max_iter": 1, "fmm_grid": 0}
+    option_bounds = {"N": 2, "max_iter": 1, "fmm_grid": 0, "refine": 0}
 
     @classmethod
     def validate(cls, cfg):
@@ -71,6 +74,15 @@ class Collocation(Solver):
             self.nlp2 = Transcription(problem, 2 * self.cfg.N, ipopt)
             self.nlp2.warm_up()
 
+    def _refined(self):
+        """The refine x N transcription, built once on first need (its build is part of that solve's time)."""
+        if getattr(self, "_fine", None) is None:
+            from mintex.methods.transcription import Transcription
+
+            self._fine = Transcription(self.problem, self.cfg.refine * self.cfg.N,
+                                       {"max_iter": self.cfg.max_iter, "tol": self.cfg.tol})
+        return self._fine
+
     def solve(self, problem: Problem) -> SolverOutput:
         from mintex.methods import transcription as _nlp
 
@@ -84,7 +96,8 @@ class Collocation(Solver):
         paths = _nlp.start_paths(self.nlp, problem, cfg.bends, cfg.fmm_grid if use_fmm else 0, cfg.straight)
         if self.sweep and paths:
             _nlp.mesh_sweep(self.sweep, problem, paths[0][1], rec)
-        best, attempts = _nlp.multistart(self.nlp, problem, paths, cfg.fallback_only, rec if rec.enabled else None)
+        best, attempts = _nlp.multistart(self.nlp, problem, paths, cfg.fallback_only, rec if rec.enabled else None,
+                                         self._refined if cfg.refine > 1 else None)
         rec.drop_answer(best.result.trajectory if best is not None else None)
         iters = sum(a.result.iterations for a in attempts)
         info = {"starts": _nlp.summary(attempts), "N": cfg.N}

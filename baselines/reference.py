@@ -126,7 +126,9 @@ class Reference(Solver):
         info = {"starts": _nlp.summary(attempts), "N": cfg.N, "N_fine": cfg.N_fine, "lower_bound": None}
         if not tv:
             info["fmm_cost"] = fmm_cost
-        ok = sorted((a for a in attempts if a.result.success), key=lambda a: a.result.cost)
+        # converged starts, and those rejected only by the heading replay: the fine mesh of the polish decides
+        ok = sorted((a for a in attempts if a.result.success or _nlp.replay_rejected(a.result)),
+                    key=lambda a: a.result.cost)
         distinct = []  # one per local optimum: costs differing by more than 1e-7 relative
         for a in ok:
             if all(abs(a.result.cost - b.result.cost) > 1e-7 * abs(b.result.cost) for b in distinct):
@@ -144,11 +146,15 @@ class Reference(Solver):
                                    "converged": res.success})
             if res.success:
                 polished.append((a, res))
+        coarse = [a for a in distinct if a.result.success]
         if polished:
             best, res = min(polished, key=lambda ar: ar[1].cost)
             mesh = cfg.N_fine
-        else:  # no polish converged: the coarse optimum is still a valid (less accurate) answer
-            best, res, mesh = distinct[0], distinct[0].result, cfg.N
+        elif coarse:  # no polish converged: the coarse optimum is still a valid (less accurate) answer
+            best, res, mesh = coarse[0], coarse[0].result, cfg.N
+        else:
+            last = distinct[0].result.trajectory
+            return SolverOutput("failed", _nlp.failure_message(attempts), last, iters, info), tt, tt.spacing
         info.update(best_start=best.label, nlp_cost=res.cost, mesh=mesh, tf=res.trajectory.tf)
         return SolverOutput("ok", "", res.trajectory, iters, info), tt, tt.spacing
 

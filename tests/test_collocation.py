@@ -128,3 +128,20 @@ def test_replay_check_rejects_chattering_headings():
     # Node/midpoint headings alternating +-1 rad move the vehicle slower than v along x1.
     chatter = np.where(np.arange(t.size) % 2 == 0, 1.0, -1.0)
     assert kinematic_miss(UNIFORM, Trajectory(t, x, chatter), start, goal) > 0.5  # tolerance: 0.01 m
+
+
+def test_a_start_rejected_by_the_replay_is_solved_again_on_a_finer_mesh():
+    """Trial 33 of the box-constrained time-varying benchmark: on N = 100 the cheapest extremal (J 4.7126) fails
+    the heading replay by 2.9 cm and was rejected, leaving an extremal of 8.557; solved again on 4N from its
+    own solution it replays to the goal.  reference polishes such a start on its fine mesh."""
+    from mintex.physics.evaluate import score
+    from mintex.problem.presets import paper_problem
+    from mintex.run import solvers
+
+    prob = paper_problem("paper-time-varying", (10.09963947, -7.07989127), (-10.04509641, 4.76173178))
+    for name in ("collocation", "reference"):
+        out = solvers.get(name)(prob, "fast" if name == "collocation" else None).run(prob)
+        ev = score(prob, out)
+        assert ev.feasible and ev.credited_cost == pytest.approx(4.71264, rel=1e-4), (name, out.message)
+    off = solvers.get("collocation")(prob, "fast", {"refine": 0}).run(prob)
+    assert score(prob, off).credited_cost > 8.5

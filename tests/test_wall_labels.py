@@ -13,7 +13,7 @@ from mintex.run.solvers import Solver
 from tests.fake_solvers import line
 
 
-class _Indirect(Solver):  # not registered: a straight line, labelled as an indirect method with a static wall search
+class _Indirect(Solver):  # not registered: a straight line, labelled indirect with a static wall search
     name = "test-indirect"
     pontryagin, box_kinds = True, ("static",)
 

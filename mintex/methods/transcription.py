@@ -281,16 +281,27 @@ def start_paths(tr: Transcription, problem: Problem, bends=(), fmm_grid: int = 0
     return out
 
 
+def replay_rejected(res: NLPResult) -> bool:
+    """Ipopt converged but the headings did not replay to the goal (:data:`REPLAY_TOL`): on a mesh too coarse
+    for the path's turns (a heading that reverses, a wall-riding stretch) the same extremal passes on a finer
+    mesh; on true chattering it does not."""
+    return (not res.success and res.trajectory is not None
+            and res.info.get("return_status") in SUCCESS_STATUSES and res.info.get("replay_miss", 0.0) > 0.0)
+
+
 def _cheapest(attempts: list[Attempt]) -> Attempt | None:
     ok = [a for a in attempts if a.result.success and np.isfinite(a.result.cost)]
     return min(ok, key=lambda a: a.result.cost) if ok else None
 
 
-def multistart(tr: Transcription, problem: Problem, paths, fallback_only: bool = False, record=None):
+def multistart(tr: Transcription, problem: Problem, paths, fallback_only: bool = False, record=None,
+               refine=None):
     """Solve from every labelled path; returns (the cheapest converged Attempt or None, all attempts).
     With ``fallback_only`` a path is tried only while no earlier one has converged.  ``record``
     (a :class:`mintex.problem.trajectory.CheckpointRecorder`) gets the cheapest converged solution so far
-    whenever a start changes it, labelled "start <label>"."""
+    whenever a start changes it, labelled "start <label>".  ``refine`` (a callable giving a finer
+    :class:`Transcription`): a start rejected by the heading replay (:func:`replay_rejected`) is solved again
+    on that mesh from its own solution, and kept (labelled "<label> refined to N = <n>") if it passes there."""
     import time
 
     attempts, best = [], None
@@ -299,6 +310,13 @@ def multistart(tr: Transcription, problem: Problem, paths, fallback_only: bool =
             break
         t0 = time.perf_counter()
         res = tr.solve(problem.start, problem.goal, tr.guess_from_path(problem.start, problem.goal, path))
+        if refine is not None and replay_rejected(res):
+            fine = refine()
+            again = fine.solve(problem.start, problem.goal, fine.guess_from_trajectory(res.trajectory))
+            if again.success:
+                label, res = f"{label} refined to N = {fine.N}", again
+            else:
+                res.message += f"; on N = {fine.N}: {again.message}"
         attempts.append(Attempt(label, res, time.perf_counter() - t0))
         now = _cheapest(attempts)
         if record is not None and now is not best:
