@@ -30,6 +30,9 @@ class CollocationConfig:
     fmm_grid: int = 101  # grid of the fast-marching seed (0 = no seed); 101^2 takes ~15 ms
     fmm_time_varying: bool = True  # seed time-varying fields from the time-averaged field too
     fallback_only: bool = False  # stop at the first converged start (preset "fast")
+    # ... but on time-varying fields try every start all the same: there the first converged start misses the
+    # cheapest extremal more often (box-constrained paper-time-varying, fast: 4 of 50 pairs, 2.8-12 % dearer)
+    all_starts_time_varying: bool = True
     mesh_check: bool = False  # re-solve the best solution at 2N and report the cost change
     max_iter: int = 200  # Ipopt iteration limit per start (converged starts mostly take 10-60)
     tol: float = 1e-8  # Ipopt tolerance
@@ -96,7 +99,8 @@ class Collocation(Solver):
         paths = _nlp.start_paths(self.nlp, problem, cfg.bends, cfg.fmm_grid if use_fmm else 0, cfg.straight)
         if self.sweep and paths:
             _nlp.mesh_sweep(self.sweep, problem, paths[0][1], rec)
-        best, attempts = _nlp.multistart(self.nlp, problem, paths, cfg.fallback_only, rec if rec.enabled else None,
+        fallback = cfg.fallback_only and not (tv and cfg.all_starts_time_varying)
+        best, attempts = _nlp.multistart(self.nlp, problem, paths, fallback, rec if rec.enabled else None,
                                          self._refined if cfg.refine > 1 else None)
         rec.drop_answer(best.result.trajectory if best is not None else None)
         iters = sum(a.result.iterations for a in attempts)

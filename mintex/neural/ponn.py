@@ -7,8 +7,8 @@ psi = atan2(-p2, -p1) (L7 = 0), tf = tf0 exp(q); the unknowns are the output wei
 Levenberg-Marquardt (damped Gauss-Newton) on the PMP residuals at the collocation points with an exact
 Jacobian.  Only the output layer is trained: the hidden features (Chebyshev polynomials or seeded random
 tanh features on tau elements) are fixed, so this is not a ``pinn-*`` solver.  Multi-start from the fast
-PINN's neutral starts (line, bulges, S-curves); the elements are split where the residual between the
-points is not resolved.  The numerics: :mod:`mintex.neural.ponn_core`.
+PINN's neutral starts (line, bulges, S-curves) and the fast-marching path (``fmm_grid``); the elements are
+split where the residual between the points is not resolved.  The numerics: :mod:`mintex.neural.ponn_core`.
 
     python -m mintex.solve problem.json --solver ponn [--preset fast] [--option basis=random]
 
@@ -58,6 +58,8 @@ class PonnConfig:
     w_hamiltonian: float = 1.0  # weight of (lam + c - v|p| - H_d) / P (and of (dH_d/dtau - tf dc/dt) / P)
     detours: tuple = (0.0, 0.25, -0.25, 0.6, -0.6, 1.0, -1.0)  # bulge starts, fractions of |xf - x0| (fast PINN)
     s_detours: tuple = (0.2, -0.2)  # S-curve starts crossing the line midway, fractions of |xf - x0|
+    fmm_grid: int = 101  # also start from the fast-marching path on this grid (the field's time average on a
+    #   time-varying field; 0: no such start): a global guess the neutral shapes can miss
     feature_scale: float = 1.0  # random features: slopes w uniform in [-scale, scale] on z = 2 sigma - 1
     seed: int = 0  # random features: their seed (nothing else is random)
     n_out: int = 512  # trajectory samples returned (uniform in tau)
@@ -68,6 +70,24 @@ def starts(cfg) -> list[tuple[str, float, float]]:
     """(label, bulge a, S-curve b) of each start, as the fast PINN's ``initial_shapes``."""
     return ([(f"bulge{a:+g}" if a else "line", float(a), 0.0) for a in cfg.detours]
             + [(f"s{b:+g}", 0.0, float(b)) for b in cfg.s_detours])
+
+
+def polyline_path(points: np.ndarray, n: int = 48):
+    """tau -> (x, dx/dtau) (2, N) of a polyline flown at constant speed: resampled to ``n`` points uniform in
+    arc length and interpolated by a cubic spline (the fast-marching path's grid-scale kinks smoothed out)."""
+    from scipy.interpolate import CubicSpline
+
+    pts = np.asarray(points, float)
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    keep = np.r_[True, seg > 1e-12]
+    pts, s = pts[keep], np.r_[0.0, np.cumsum(seg[seg > 1e-12])]
+    u = np.linspace(0.0, 1.0, n)
+    nodes = np.column_stack([np.interp(u * s[-1], s, pts[:, k]) for k in (0, 1)])
+    spline = CubicSpline(u, nodes, axis=0)
+
+    def path(tau):
+        return spline(tau).T, spline(tau, 1).T
+    return path
 
 
 def start_path(problem: Problem, a: float, b: float):
@@ -95,12 +115,13 @@ class PonnSolver(Solver):
     pontryagin, box_kinds = True, ()
     requires = ("scipy",)
     description = ("Pontryagin neural network (X-TFC): constrained-expression states, fixed features, "
-                   "Gauss-Newton least squares on the PMP residuals")
+                   "Gauss-Newton least squares on the PMP residuals, from neutral shapes and the fast-marching "
+                   "path")
     config_class = PonnConfig
     preset_overrides = {"default": {}, "fast": {"detours": (0.0, 0.25, -0.25, 0.6, -0.6), "s_detours": ()},
                         "smoke": {"detours": (0.0, 0.5), "s_detours": (), "max_iter": 40, "refinements": 1}}
     option_bounds = {"terms": 1, "points": 3, "elements": 1, "max_elements": 1, "refinements": 0, "max_iter": 1,
-                     "n_out": 2, "feature_scale": 0.0, "stall_window": 1, "stall_drop": 0.0,
+                     "fmm_grid": 0, "n_out": 2, "feature_scale": 0.0, "stall_window": 1, "stall_drop": 0.0,
                      "refine_gain": 0.0}
     seed_option = "seed"  # the random features' seed (mintex.run.solvers.Solver)
     seed_at_solve = True  # features are drawn per solve: a repeat's seed needs no new build
@@ -133,8 +154,13 @@ class PonnSolver(Solver):
         rec = CheckpointRecorder(cfg.checkpoints)
         basis = core.Basis(cfg.basis, cfg.terms, cfg.seed, cfg.feature_scale)
         best, runs, iterations = None, [], 0
-        for label, a, b in starts(cfg):
-            run = self._from_start(core, problem, basis, start_path(problem, a, b))
+        paths = [(label, start_path(problem, a, b)) for label, a, b in starts(cfg)]
+        if cfg.fmm_grid:
+            from mintex.physics.eikonal import seed_path
+
+            paths.insert(1, ("fmm", polyline_path(seed_path(problem, cfg.fmm_grid)[0])))
+        for label, path in paths:
+            run = self._from_start(core, problem, basis, path)
             iterations += sum(run["iterations"])
             res, theta = run.pop("residual"), run.pop("theta")
             run["start"] = label

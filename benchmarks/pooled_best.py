@@ -1,0 +1,107 @@
+"""Success and "within 1e-3 of the best" of a run's solvers against the best of several runs on the same pairs.
+
+A run measures its solvers against the cheapest answer among its own rows.  When a solver is re-run alone
+(after a change), its rows are compared here with a pooled best: the cheapest credited cost, max(own, flown),
+of every row that may set a best (:func:`mintex.physics.evaluate.may_set_best`) in the run and in the stored
+``results.csv`` of earlier reports on the same problem.  Trials are matched by their start and goal.
+
+    python benchmarks/pooled_best.py runs/box-tv-classical \\
+        --with docs/results/2026-12-24/paper-time-varying-box-pinn/results.csv
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from argparse import ArgumentParser
+from pathlib import Path
+
+import pandas as pd
+
+from mintex.physics.evaluate import credited_cost, may_set_best
+
+DELTA = 1e-3
+
+
+def _key(row) -> tuple:
+    return tuple(round(float(row[k]), 6) for k in ("start_x1", "start_x2", "goal_x1", "goal_x2"))
+
+
+def run_rows(run: Path) -> list[dict]:
+    pairs = json.loads((run / "pairs.json").read_text())
+    rows = {}
+    for name in ("pending.jsonl", "results.jsonl"):
+        if (run / name).is_file():
+            for line in (run / name).read_text().splitlines():
+                r = json.loads(line)
+                (x0, y0), (x1, y1) = pairs[r["trial"]]
+                rows[(r["trial"], r["solver"])] = {
+                    **r,
+                    "start_x1": x0,
+                    "start_x2": y0,
+                    "goal_x1": x1,
+                    "goal_x2": y1,
+                }
+    return list(rows.values())
+
+
+def csv_rows(path: Path) -> list[dict]:
+    frame = pd.read_csv(path)
+    out = []
+    for r in frame.to_dict("records"):
+        r["feasible"] = bool(r.get("feasible")) if not pd.isna(r.get("feasible")) else False
+        if "best_eligible" in r and pd.isna(r["best_eligible"]):
+            del r["best_eligible"]
+        out.append(r)
+    return out
+
+
+def _credited(r) -> float:
+    if not may_set_best(r):
+        return math.nan
+    c = credited_cost(r.get("cost"), r.get("flown_cost"))
+    return math.nan if c is None else c
+
+
+def main(argv=None) -> int:
+    ap = ArgumentParser(prog="benchmarks/pooled_best.py", description=__doc__.split("\n")[0])
+    ap.add_argument("run", help="the run folder whose solvers are scored")
+    ap.add_argument(
+        "--with", dest="others", action="append", default=[], help="an earlier results.csv (repeatable)"
+    )
+    args = ap.parse_args(argv)
+    run = Path(args.run)
+    if not (run / "pairs.json").is_file():
+        print(f"pooled_best: {run}: not a run folder (no pairs.json)", file=sys.stderr)
+        return 2
+    mine = run_rows(run)
+    pool = mine + [r for p in args.others for r in csv_rows(Path(p))]
+    best: dict[tuple, tuple[float, str]] = {}
+    for r in pool:
+        c = _credited(r)
+        if math.isfinite(c) and (_key(r) not in best or c < best[_key(r)][0]):
+            best[_key(r)] = (c, r["solver"])
+    print("| solver | success | within 1e-3 of the pooled best | max δ |")
+    print("|---|---|---|---|")
+    for s in sorted({r["solver"] for r in mine}):
+        rows = [r for r in mine if r["solver"] == s and not r.get("skipped")]
+        good = [r for r in rows if r["status"] == "ok" and r["feasible"]]
+        gaps = [_credited(r) / best[_key(r)][0] - 1 for r in good if _key(r) in best]
+        worst = max(gaps, default=math.nan)
+        print(f"| `{s}` | {len(good)}/{len(rows)} | {sum(g <= DELTA for g in gaps)} | {worst:.2g} |")
+    misses = [
+        (r["trial"], r["solver"], _credited(r), best[_key(r)])
+        for r in mine
+        if r["status"] == "ok"
+        and r["feasible"]
+        and _key(r) in best
+        and _credited(r) > best[_key(r)][0] * (1 + DELTA)
+    ]
+    for t, s, c, (b, who) in sorted(misses):
+        print(f"- trial {t}, `{s}`: {c:.6g} against {b:.6g} (`{who}`)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
