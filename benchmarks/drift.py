@@ -6,7 +6,7 @@ This script turns their files into committed tables and compares a ``mintex.comp
 
     python benchmarks/drift.py parse RAW          # RAW: a copy of their minimum_threat/ folder
         -> benchmarks/data/drift9/authors_runs.csv (every logged run) and nn_paths.npz (their network's paths)
-    python benchmarks/drift.py report RUN [--out DIR]
+    python benchmarks/drift.py report RUN [--out DIR] [--also RUN2]
         -> DIR/drift9.md and DIR/starts.csv: per start, their best converged J, mintex's best cost, who
            reaches it, delta; their network's paths scored by mintex's evaluator as the row "authors' PINN"
 
@@ -195,8 +195,10 @@ def _credited(r: dict) -> float:
     return max(float(v) for v in c) if all(v is not None for v in c) else math.nan
 
 
-def per_start(run: Path) -> list[dict]:
-    """One record per start of the run: the authors' best, mintex's best and each solver's cost."""
+def per_start(run: Path, also: list[Path] = ()) -> list[dict]:
+    """One record per start of the run: the authors' best, mintex's best and each solver's cost.  The rows of
+    the runs ``also`` (the same pairs) replace the run's rows of the same solvers (a solver re-run after a
+    change)."""
     import pandas as pd
 
     pairs = json.loads((run / "pairs.json").read_text())
@@ -206,6 +208,12 @@ def per_start(run: Path) -> list[dict]:
     )
     nn = score_network_paths()
     rows = _rows(run)
+    for other in also:
+        if json.loads((other / "pairs.json").read_text()) != pairs:
+            raise SystemExit(f"report: {other} holds other pairs than {run}")
+        extra = _rows(other)
+        again = {r["solver"] for r in extra}
+        rows = [r for r in rows if r["solver"] not in again] + extra
     out = []
     for k, (start, _) in enumerate(pairs):
         key = (float(start[0]), float(start[1]))
@@ -358,7 +366,8 @@ def cmd_report(args) -> int:
     if not (run / "pairs.json").is_file():
         print(f"report: {run}: not a run folder (no pairs.json)", file=sys.stderr)
         return 2
-    records = [r for r in per_start(run) if r["rows"]]
+    also = [Path(p) for p in args.also]
+    records = [r for r in per_start(run, also) if r["rows"]]
     out = Path(args.out) if args.out else run / "drift9"
     out.mkdir(parents=True, exist_ok=True)
     config = json.loads((run / "config.json").read_text())
@@ -366,7 +375,13 @@ def cmd_report(args) -> int:
         "# drift-9: the follow-up's 48 starts, mintex beside the authors' published runs",
         "",
         f"Problem: the follow-up's moving 9-peak field (`--field drift-9`), v = 3, lam = 0, goal (0, 0), no box "
-        f"constraint. Run `{run.name}`: {', '.join(config.get('solvers', []))}, preset {config.get('preset')}. "
+        f"constraint. Run `{run.name}`: {', '.join(config.get('solvers', []))}, preset {config.get('preset')}"
+        + "".join(
+            f"; the rows of {', '.join(json.loads((o / 'config.json').read_text()).get('solvers', []))} "
+            f"from the later run `{o.name}`"
+            for o in also
+        )
+        + ". "
         f"The authors' runs: {SOURCE} at {COMMIT[:10]} (MIT licence), parsed into "
         "`benchmarks/data/drift9/authors_runs.csv`; their best J counts every converged run (|tf| flown: their "
         "shooting integrates abs(tf)); the column (tf > 0 only) drops those that converged with tf < 0. "
@@ -416,6 +431,13 @@ def main(argv=None) -> int:
     p = sub.add_parser("report", help="a drift-9 run beside the authors' results")
     p.add_argument("run", help="the run folder of `mintex.compare --field drift-9 --pairs drift-9`")
     p.add_argument("--out", help="report folder (default RUN/drift9)")
+    p.add_argument(
+        "--also",
+        action="append",
+        default=[],
+        metavar="RUN2",
+        help="a later run of some solvers on the same pairs: its rows replace RUN's for those solvers",
+    )
     args = ap.parse_args(argv)
     return cmd_parse(args) if args.cmd == "parse" else cmd_report(args)
 

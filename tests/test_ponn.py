@@ -140,3 +140,19 @@ def test_metadata_and_seed(Ponn):
     assert "Pontryagin neural network (X-TFC)" in Ponn.description
     assert Ponn.presets == ("default", "fast", "smoke")
     assert Ponn.seed_key({}) is None and Ponn.seed_key({"basis": "random"}) == "seed"
+
+
+def test_the_fast_marching_start_reaches_the_extremal_the_neutral_starts_miss():
+    """make benchmark's static pair 22 (paper's problem): the neutral shapes end on an extremal 40 % dearer than
+    the best known (9.506 against reference's 6.7696); the fast-marching start lands on the best."""
+    from mintex.physics.evaluate import score
+    from mintex.problem.presets import paper_problem
+    from mintex.run import solvers
+
+    prob = paper_problem("paper-static", (-4.359320593484496, -1.9516355054606684),
+                         (13.049738261953966, 1.7424915823967968)).with_box_constraint(False)
+    with_fmm = solvers.get("ponn")(prob, "fast").run(prob)
+    assert with_fmm.info["best_start"] == "fmm"
+    assert score(prob, with_fmm).credited_cost == pytest.approx(6.7696, rel=1e-4)
+    without = solvers.get("ponn")(prob, "fast", {"fmm_grid": 0}).run(prob)
+    assert score(prob, without).credited_cost > 9.0
