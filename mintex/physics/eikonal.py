@@ -44,9 +44,16 @@ class TravelTime:
         return float(self._interp(self.T)([[x[1], x[0]]])[0])
 
 
+# The least running cost the seed's fast marching uses, as a fraction of lam + the field's level: far from
+# every peak of a field without a base (lam = 0, drift-9) c falls to 1e-10 and below, and scikit-fmm returns
+# NaN where the front's speed varies by that much (measured: 42 of 451^2 nodes at the far edge).  No field
+# with base >= level / 1000 reaches the floor (the paper's: c >= base = level).
+SLOWNESS_FLOOR = 1e-3
+
+
 def mean_field(field: Field) -> Field:
-    """The static field whose peak weights equal the time average of the time-varying ones (0.75 a0); a
-    gridded field's mean frame."""
+    """The static field whose peak weights equal the time average of the time-varying ones (0.75 a0; moving
+    peaks: a0 at their mean centres, a guess only); a gridded field's mean frame."""
     from dataclasses import replace
 
     if not field.time_varying:
@@ -56,6 +63,8 @@ def mean_field(field: Field) -> Field:
 
         g = field.grid
         return replace(field, kind="static", grid=Grid(g.x1, g.x2, g.values.mean(axis=0)))
+    if field.moving:
+        return replace(field, kind="static", rbf=tuple(replace(r, motion=None) for r in field.rbf))
     return replace(field, kind="static", scale=0.75 * field.scale)
 
 
@@ -83,8 +92,9 @@ def travel_time(problem: Problem, n: int = 301, order: int = 2, field: Field | N
     r0 = 1.5 * max(dx)
     r = np.hypot(X1 - goal[0], X2 - goal[1])
     phi = r - r0
-    if slowness is None:
-        speed = problem.speed / (problem.lam + threat.value(f, X1, X2, 0.0))  # metres per unit cost
+    if slowness is None:  # metres per unit cost; the floor keeps it finite where c underflows (lam = 0, no base)
+        floor = SLOWNESS_FLOOR * (problem.lam + f.level)
+        speed = problem.speed / np.maximum(problem.lam + threat.value(f, X1, X2, 0.0), floor)
         cost_rate = problem.lam + float(threat.value(f, goal[0], goal[1], 0.0))
     else:
         speed = 1.0 / slowness
