@@ -383,3 +383,19 @@ def test_the_committed_table_of_their_runs():
     assert len(converged) == 34 and not converged & {(5.0, 0.0), (10.0, 0.0), (15.0, 15.0), (-10.0, 0.0)}
     js = [best[k]["J"] for k in converged]
     assert min(js) == 0.11267 and max(js) == 4.5451
+
+
+def test_fast_marching_stays_finite_on_a_field_without_a_base():
+    """Far from every drift-9 peak c falls to 1e-10; the seed's running cost is floored, so the travel time is
+    finite everywhere (scikit-fmm returned NaN at the far edge before) and the seed path reaches the goal."""
+    from mintex.physics import eikonal
+    from mintex.physics.scaling import nondimensional
+    from mintex.problem.domain import grid_points, solve_domain
+
+    prob = nondimensional(drift_problem((-15.0, -10.0)))[0]
+    box = solve_domain(prob)
+    tt = eikonal.travel_time(prob, grid_points(301, prob.workspace, box), box=box)
+    assert np.isfinite(tt.T).all()
+    path, cost = eikonal.seed_path(prob, 101)
+    assert np.allclose(path[-1], prob.goal) and np.isfinite(cost)
+    assert eikonal.mean_field(prob.field).kind == "static" and not eikonal.mean_field(prob.field).moving
