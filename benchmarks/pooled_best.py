@@ -17,6 +17,7 @@ import sys
 from argparse import ArgumentParser
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from mintex.physics.evaluate import credited_cost, may_set_best
@@ -82,14 +83,16 @@ def main(argv=None) -> int:
         c = _credited(r)
         if math.isfinite(c) and (_key(r) not in best or c < best[_key(r)][0]):
             best[_key(r)] = (c, r["solver"])
-    print("| solver | success | within 1e-3 of the pooled best | max δ |")
-    print("|---|---|---|---|")
+    print("| solver | success | within 1e-3 of the pooled best | median δ | max δ | median CPU s |")
+    print("|---|---|---|---|---|---|")
     for s in sorted({r["solver"] for r in mine}):
         rows = [r for r in mine if r["solver"] == s and not r.get("skipped")]
         good = [r for r in rows if r["status"] == "ok" and r["feasible"]]
         gaps = [_credited(r) / best[_key(r)][0] - 1 for r in good if _key(r) in best]
-        worst = max(gaps, default=math.nan)
-        print(f"| `{s}` | {len(good)}/{len(rows)} | {sum(g <= DELTA for g in gaps)} | {worst:.2g} |")
+        worst, mid = max(gaps, default=math.nan), float(np.median(gaps)) if gaps else math.nan
+        cpu = float(np.median([r["cpu_s"] for r in rows if r["status"] == "ok" and r.get("cpu_s") is not None]))
+        print(f"| `{s}` | {len(good)}/{len(rows)} | {sum(g <= DELTA for g in gaps)} | {mid:.2g} | {worst:.2g} "
+              f"| {cpu:.3g} |")
     misses = [
         (r["trial"], r["solver"], _credited(r), best[_key(r)])
         for r in mine
