@@ -277,7 +277,14 @@ def summary(records: list[dict]) -> list[str]:
         + ".",
         f"- Where no run of theirs converged ({len(none)} starts): `reference` feasible on {len(ref_ok)}, "
         "a Pontryagin "
-        f"method (ponn, shooting-scipy or pinn-shooting) on {len(pmp_ok)}.",
+        f"method (ponn, shooting-scipy or pinn-shooting) on {len(pmp_ok)}, both on "
+        f"{sum(1 for r in ref_ok if r in pmp_ok)}"
+        + (
+            ": not on " + ", ".join(_start(r) for r in none if not (r in ref_ok and r in pmp_ok))
+            if len(none) > sum(1 for r in ref_ok if r in pmp_ok)
+            else ""
+        )
+        + ".",
         f"- `ponn` within {DELTA:g} of the best on {len(ponn)} of {len(records)} starts, "
         f"median CPU {ponn_cpu:.2f} s.",
     ]

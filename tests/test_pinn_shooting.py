@@ -131,7 +131,8 @@ def test_a_checkpoint_polishes_when_the_answers_polish_fails(monkeypatch):
     calls.clear()
     alone = solver("pinn-shooting", STATIC, "smoke", polish_from="answer").run(STATIC)
     assert len(calls) == 1 and alone.info["answer"] == "pinn" and len(alone.info["polishes"]) == 1
-    assert alone.message == "the PINN's answer (bvp from the pinn guess: solve_bvp did not converge: forced)"
+    assert alone.message.startswith("the PINN's answer (bvp from the pinn guess: solve_bvp did not converge: "
+                                    "forced); ")  # then the wall label (mintex.run.solvers.Solver.wall_label)
 
 
 def test_the_hybrid_is_never_worse_than_its_pinn_on_the_same_seed(results):

@@ -53,7 +53,8 @@ CHANGED = {"problem": lambda v: {**v, "speed": v["speed"] * 2}, "seed": lambda v
            "solvers": lambda v: v + ["fake-arc"],
            "solver_presets": lambda v: {**v, "x": "y"}, "options": lambda v: {**v, "fake-line": {"a": 1}},
            "timeout": lambda v: v + 1, "build_timeout": lambda v: 7.0, "paper_baselines": lambda v: ["fake-arc"],
-           "repeats": lambda v: v + 1, "seeding": lambda v: {**v, "fake-line": "per-solve"}}
+           "repeats": lambda v: v + 1, "seeding": lambda v: {**v, "fake-line": "per-solve"},
+           "pairs": lambda v: {"source": "pairs.json", "values": [[[-10.0, 0.0], [10.0, 0.0]]]}}
 
 
 @pytest.mark.parametrize("key", compare.IDENTITY_KEYS)
