@@ -65,7 +65,7 @@ class Collocation(Solver):
         super().__init__(problem, preset, options)
         from mintex.methods.transcription import Transcription
 
-        ipopt = {"max_iter": self.cfg.max_iter, "tol": self.cfg.tol}
+        self.ipopt = ipopt = {"max_iter": self.cfg.max_iter, "tol": self.cfg.tol}
         self.nlp = Transcription(problem, self.cfg.N, ipopt)
         self.nlp.warm_up()
         self.sweep = []
@@ -82,8 +82,7 @@ class Collocation(Solver):
         if getattr(self, "_fine", None) is None:
             from mintex.methods.transcription import Transcription
 
-            self._fine = Transcription(self.problem, self.cfg.refine * self.cfg.N,
-                                       {"max_iter": self.cfg.max_iter, "tol": self.cfg.tol})
+            self._fine = Transcription(self.problem, self.cfg.refine * self.cfg.N, self.ipopt)
         return self._fine
 
     def solve(self, problem: Problem) -> SolverOutput:

@@ -74,16 +74,14 @@ def starts(cfg) -> list[tuple[str, float, float]]:
 
 def polyline_path(points: np.ndarray, n: int = 48):
     """tau -> (x, dx/dtau) (2, N) of a polyline flown at constant speed: resampled to ``n`` points uniform in
-    arc length and interpolated by a cubic spline (the fast-marching path's grid-scale kinks smoothed out)."""
+    arc length (:func:`mintex.physics.eikonal.resample`) and interpolated by a cubic spline (the fast-marching
+    path's grid-scale kinks smoothed out)."""
     from scipy.interpolate import CubicSpline
 
-    pts = np.asarray(points, float)
-    seg = np.hypot(*np.diff(pts, axis=0).T)
-    keep = np.r_[True, seg > 1e-12]
-    pts, s = pts[keep], np.r_[0.0, np.cumsum(seg[seg > 1e-12])]
-    u = np.linspace(0.0, 1.0, n)
-    nodes = np.column_stack([np.interp(u * s[-1], s, pts[:, k]) for k in (0, 1)])
-    spline = CubicSpline(u, nodes, axis=0)
+    from mintex.physics.eikonal import resample
+
+    nodes = resample(np.asarray(points, float)[None], n)[0]
+    spline = CubicSpline(np.linspace(0.0, 1.0, n), nodes, axis=0)
 
     def path(tau):
         return spline(tau).T, spline(tau, 1).T

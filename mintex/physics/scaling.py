@@ -44,10 +44,10 @@ def time_scale(problem: Problem) -> float:
 
 def rate_scale(problem: Problem) -> float:
     """lam + (lower bound of the threat): the least running cost; where that is 0 (lam = 0 on a field of
-    positive peaks, :meth:`mintex.problem.spec.Field.positive_peaks`), the highest peak's |scale * a0|."""
+    positive peaks on no base, :meth:`mintex.problem.spec.Field.positive_peaks`), the field's level (its highest
+    peak's |scale * a0|)."""
     low = problem.lam + problem.field.lower_bound()
-    f = problem.field
-    return low if low > 0 else max(abs(f.scale * r.a0) for r in f.rbf)
+    return low if low > 0 else problem.lam + problem.field.level
 
 
 def factor(ratio: float) -> float:

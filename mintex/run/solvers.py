@@ -17,7 +17,7 @@ import importlib.util
 import os
 import pkgutil
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from functools import wraps
 from typing import ClassVar
 
@@ -197,9 +197,8 @@ class Solver:
         if not search:
             note += (f"; no wall-riding search on {problem.field.kind} fields, so the box's optimum may be "
                      "cheaper")
-        info = {**out.info, "wall_contact": contact, "wall_search": search}
-        message = f"{out.message}; {note}" if out.message else note
-        return SolverOutput(out.status, message, out.trajectory, out.iterations, info, out.checkpoints)
+        return replace(out, message=f"{out.message}; {note}" if out.message else note,
+                       info={**out.info, "wall_contact": contact, "wall_search": search})
 
     def config(self) -> dict:
         """The fully resolved configuration (stored next to results): the preset and ``self.cfg``'s fields,
