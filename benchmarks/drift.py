@@ -172,27 +172,10 @@ def score_network_paths(npz: Path = DATA / "nn_paths.npz") -> dict:
 
 
 def _rows(run: Path) -> list[dict]:
-    """The run's rows: its final results, else the pending ones (a run in progress), one per (trial, solver)."""
-    rows = {}
-    for name in ("pending.jsonl", "results.jsonl"):
-        path = run / name
-        if path.is_file():
-            for line in path.read_text().splitlines():
-                try:
-                    r = json.loads(line)
-                except json.JSONDecodeError:  # a line being written
-                    continue
-                rows[(r["trial"], r["solver"])] = r
-    return list(rows.values())
+    """The run's rows so far (:meth:`mintex.run.runstore.RunStore.rows_so_far`: a run in progress too)."""
+    from mintex.run.runstore import RunStore
 
-
-def _credited(r: dict) -> float:
-    from mintex.physics.evaluate import may_set_best
-
-    if not may_set_best(r):
-        return math.nan
-    c = [r.get("cost"), r.get("flown_cost")]
-    return max(float(v) for v in c) if all(v is not None for v in c) else math.nan
+    return RunStore(run).rows_so_far()
 
 
 def per_start(run: Path, also: list[Path] = ()) -> list[dict]:
@@ -200,6 +183,8 @@ def per_start(run: Path, also: list[Path] = ()) -> list[dict]:
     the runs ``also`` (the same pairs) replace the run's rows of the same solvers (a solver re-run after a
     change)."""
     import pandas as pd
+
+    from mintex.run.rows import eligible_cost
 
     pairs = json.loads((run / "pairs.json").read_text())
     theirs = authors_best(pd.read_csv(DATA / "authors_runs.csv"))
@@ -218,7 +203,7 @@ def per_start(run: Path, also: list[Path] = ()) -> list[dict]:
     for k, (start, _) in enumerate(pairs):
         key = (float(start[0]), float(start[1]))
         mine = {r["solver"]: r for r in rows if r["trial"] == k}
-        costs = {s: _credited(r) for s, r in mine.items()}
+        costs = {s: eligible_cost(r) for s, r in mine.items()}
         finite = {s: c for s, c in costs.items() if math.isfinite(c)}
         best = min(finite.values()) if finite else math.nan
         a = theirs.get(key, {})

@@ -11,7 +11,6 @@ of every row that may set a best (:func:`mintex.physics.evaluate.may_set_best`) 
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from argparse import ArgumentParser
@@ -20,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mintex.physics.evaluate import credited_cost, may_set_best
+from mintex.run.rows import eligible_cost
+from mintex.run.runstore import RunStore
 
 DELTA = 1e-3
 
@@ -30,21 +30,14 @@ def _key(row) -> tuple:
 
 
 def run_rows(run: Path) -> list[dict]:
-    pairs = json.loads((run / "pairs.json").read_text())
-    rows = {}
-    for name in ("pending.jsonl", "results.jsonl"):
-        if (run / name).is_file():
-            for line in (run / name).read_text().splitlines():
-                r = json.loads(line)
-                (x0, y0), (x1, y1) = pairs[r["trial"]]
-                rows[(r["trial"], r["solver"])] = {
-                    **r,
-                    "start_x1": x0,
-                    "start_x2": y0,
-                    "goal_x1": x1,
-                    "goal_x2": y1,
-                }
-    return list(rows.values())
+    """The run's rows so far, each with its pair's start and goal (the CSV rows' columns)."""
+    store = RunStore(run)
+    pairs = store.pairs()
+    rows = []
+    for r in store.rows_so_far():
+        (x0, y0), (x1, y1) = pairs[int(r["trial"])]
+        rows.append({**r, "start_x1": x0, "start_x2": y0, "goal_x1": x1, "goal_x2": y1})
+    return rows
 
 
 def csv_rows(path: Path) -> list[dict]:
@@ -56,13 +49,6 @@ def csv_rows(path: Path) -> list[dict]:
             del r["best_eligible"]
         out.append(r)
     return out
-
-
-def _credited(r) -> float:
-    if not may_set_best(r):
-        return math.nan
-    c = credited_cost(r.get("cost"), r.get("flown_cost"))
-    return math.nan if c is None else c
 
 
 def main(argv=None) -> int:
@@ -80,7 +66,7 @@ def main(argv=None) -> int:
     pool = mine + [r for p in args.others for r in csv_rows(Path(p))]
     best: dict[tuple, tuple[float, str]] = {}
     for r in pool:
-        c = _credited(r)
+        c = eligible_cost(r)
         if math.isfinite(c) and (_key(r) not in best or c < best[_key(r)][0]):
             best[_key(r)] = (c, r["solver"])
     print("| solver | success | within 1e-3 of the pooled best | median δ | max δ | median CPU s |")
@@ -88,18 +74,20 @@ def main(argv=None) -> int:
     for s in sorted({r["solver"] for r in mine}):
         rows = [r for r in mine if r["solver"] == s and not r.get("skipped")]
         good = [r for r in rows if r["status"] == "ok" and r["feasible"]]
-        gaps = [_credited(r) / best[_key(r)][0] - 1 for r in good if _key(r) in best]
+        gaps = [eligible_cost(r) / best[_key(r)][0] - 1 for r in good if _key(r) in best]
         worst, mid = max(gaps, default=math.nan), float(np.median(gaps)) if gaps else math.nan
         cpu = float(np.median([r["cpu_s"] for r in rows if r["status"] == "ok" and r.get("cpu_s") is not None]))
-        print(f"| `{s}` | {len(good)}/{len(rows)} | {sum(g <= DELTA for g in gaps)} | {mid:.2g} | {worst:.2g} "
-              f"| {cpu:.3g} |")
+        print(
+            f"| `{s}` | {len(good)}/{len(rows)} | {sum(g <= DELTA for g in gaps)} | {mid:.2g} | {worst:.2g} "
+            f"| {cpu:.3g} |"
+        )
     misses = [
-        (r["trial"], r["solver"], _credited(r), best[_key(r)])
+        (r["trial"], r["solver"], eligible_cost(r), best[_key(r)])
         for r in mine
         if r["status"] == "ok"
         and r["feasible"]
         and _key(r) in best
-        and _credited(r) > best[_key(r)][0] * (1 + DELTA)
+        and eligible_cost(r) > best[_key(r)][0] * (1 + DELTA)
     ]
     for t, s, c, (b, who) in sorted(misses):
         print(f"- trial {t}, `{s}`: {c:.6g} against {b:.6g} (`{who}`)")

@@ -164,3 +164,18 @@ def test_merge_refuses_a_row_given_twice(finished, field, tmp_path, capsys):
     ab = [str(finished), str(other), "--out", str(tmp_path / "ab")]
     assert run_main(merge.main, ab, prog="mintex.merge") == 2
     assert "appears more than once" in capsys.readouterr().err
+
+
+def test_rows_so_far_reads_a_run_in_progress_without_touching_it(tmp_path):
+    """Finished trials from results.jsonl, the open trials' solves from pending.jsonl (a finished trial's row
+    wins, a cut last line is skipped) and the files left as they were (the benchmarks read running runs)."""
+    store = RunStore(tmp_path)
+    done = {"trial": 0, "solver": "a", "repeat": 0, "cost": 1.0}
+    store.results_path.write_text(json.dumps(done) + "\n")
+    pending = [{**done, "cost": 9.0}, {"trial": 1, "solver": "a", "cost": 2.0}, {"trial": 1, "solver": "a",
+                                                                                  "repeat": 1, "cost": 3.0}]
+    text = "".join(json.dumps(r) + "\n" for r in pending) + '{"trial": 2, "sol'
+    store.pending_path.write_text(text)
+    rows = store.rows_so_far()
+    assert [(r["trial"], r.get("repeat", 0), r["cost"]) for r in rows] == [(0, 0, 1.0), (1, 0, 2.0), (1, 1, 3.0)]
+    assert store.pending_path.read_text() == text

@@ -157,6 +157,13 @@ def credited(row: dict) -> float | None:
     return credited_cost(row.get("cost"), row.get("flown_cost")) if "flown_cost" in row else row.get("cost")
 
 
+def eligible_cost(row: dict) -> float:
+    """A row's credited cost where it may set a trial's best (:func:`mintex.physics.evaluate.may_set_best`),
+    NaN otherwise: a trial's best (:func:`add_deltas`) is the least of these over its rows."""
+    c = credited(row) if may_set_best(row) else None
+    return float("nan") if c is None else float(c)
+
+
 def add_deltas(rows: list[dict], baselines=()) -> list[dict]:
     """Fill delta and delta_paper of one trial's rows, all solvers and repeats (in place; also returned).
 

@@ -197,6 +197,15 @@ class RunStore:
         rows, _ = _read_lines(self.results_path)
         return rows
 
+    def rows_so_far(self) -> list[dict]:
+        """The rows of results.jsonl and, for a run in progress, the finished solves of its open trials in
+        pending.jsonl: one row per (trial, solver, repeat), the finished trial's where both hold one.  Reads
+        only (nothing is repaired; a cut last line is skipped), so a report may look at a running run."""
+        rows, _ = _read_lines(self.results_path)
+        done = {(int(r["trial"]), *_row_key(r)) for r in rows}
+        pending, _ = _read_lines(self.pending_path)
+        return rows + [r for r in pending if (int(r["trial"]), *_row_key(r)) not in done]
+
     def checkpoints(self) -> list[dict]:
         """The checkpoint records of checkpoints.jsonl (none when the run's solvers gave none)."""
         recs, _ = _read_lines(self.checkpoints_path)
