@@ -43,8 +43,9 @@ SOLVES = dict(deadline=None, derandomize=True, database=None, suppress_health_ch
 PAPER = paper_problem("paper-static")
 PAPER_TV = paper_problem("paper-time-varying")
 
-fields = st.builds(lambda seed, tv: field_preset(f"random{'-tv' if tv else ''}:{seed}"),
-                   st.integers(0, 10**6), st.booleans())
+# seeded random fields, static or time-varying, and the moving peaks on no base of drift-9 (mintex.problem.motion)
+fields = st.builds(lambda seed, kind: field_preset(("random:", "random-tv:", "drift-9")[kind] + (
+    str(seed) if kind < 2 else "")), st.integers(0, 10**6), st.integers(0, 2))
 factors = st.floats(1e-6, 1e6)
 points = st.tuples(st.floats(-15, 15), st.floats(-15, 15))
 
@@ -92,7 +93,7 @@ def test_a_rescaled_field_is_the_same_field_in_new_units(field, k, tau, r, x, t)
     prob = problem_on(field)
     new = rescaled(prob, k, tau, r)
     x = np.array(x)
-    assert new.field.threat(k * x, tau * t) == pytest.approx(r * prob.field.threat(x, t), rel=1e-9)
+    assert new.field.threat(k * x, tau * t) == pytest.approx(r * prob.field.threat(x, t), rel=1e-9, abs=1e-300)
     assert new.lam + new.field.lower_bound() == pytest.approx(r * rate_scale(prob), rel=1e-12)
     assert new.speed * tau / k == pytest.approx(prob.speed, rel=1e-12)
 
@@ -107,7 +108,7 @@ def test_turns_and_mirror_images_map_the_field_point_for_point(field, turns, mir
         y = np.array([-y[1], y[0]])
     if mirror:
         y = np.array([-y[0], y[1]])
-    assert new.field.threat(y, t) == pytest.approx(prob.field.threat(np.array(x), t), rel=1e-13)
+    assert new.field.threat(y, t) == pytest.approx(prob.field.threat(np.array(x), t), rel=1e-13, abs=1e-300)
     assert new.workspace == PAPER.workspace  # the paper's box is symmetric
     assert rotated(prob, 4) == prob and reflected(reflected(prob)) == prob
 

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mintex.physics.scaling import rate_scale, reflected, rescaled, rotated
+from mintex.physics.scaling import rate_scale, rescaled, rotated
 from mintex.problem import threat
 from mintex.problem.loader import load_field_spec, loads_problem
 from mintex.problem.pairs import load_pairs
@@ -204,19 +204,6 @@ def test_the_drift_field_in_other_units_is_the_same_field(k, tau, r, x, t):
     assert rate_scale(new) == pytest.approx(r * rate_scale(prob), rel=1e-12)
 
 
-@FAST
-@given(st.integers(0, 3), st.booleans(), points, st.floats(0, 30))
-def test_turned_and_mirrored_drift_fields_map_point_for_point(turns, mirror, x, t):
-    prob = drift_problem((-10.0, 5.0))
-    new = reflected(rotated(prob, turns)) if mirror else rotated(prob, turns)
-    y = np.array(x)
-    for _ in range(turns):
-        y = np.array([-y[1], y[0]])
-    if mirror:
-        y = np.array([-y[0], y[1]])
-    assert new.field.threat(y, t) == pytest.approx(prob.field.threat(np.array(x), t), rel=1e-13, abs=1e-300)
-
-
 def test_ponn_answers_alike_in_other_units_and_turned():
     """From (-10, -10) (the authors' best converged J = 2.1538): ponn's answer, in metres, in kilometres with
     minutes, and turned by a quarter, is one extremal, no dearer than theirs (its fast-marching start finds one
@@ -264,6 +251,12 @@ def test_the_pair_set_and_pair_files(tmp_path):
         load_pairs("no-such-set", prob)
 
 
+def _compare_drift(out, *args, cwd=ROOT):
+    """``python -m mintex.compare --field drift-9 --solvers ponn --out OUT ARGS`` in its own process."""
+    cmd = [sys.executable, "-m", "mintex.compare", "--field", "drift-9", "--solvers", "ponn", "--out", str(out)]
+    return subprocess.run([*cmd, *args], capture_output=True, text=True, cwd=cwd)
+
+
 @pytest.mark.parametrize(
     "extra, message",
     [
@@ -273,23 +266,7 @@ def test_the_pair_set_and_pair_files(tmp_path):
     ],
 )
 def test_compare_refuses_bad_pairs_in_one_line(tmp_path, extra, message):
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "mintex.compare",
-            "--field",
-            "drift-9",
-            "--solvers",
-            "ponn",
-            "--out",
-            str(tmp_path / "run"),
-            *extra,
-        ],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-    )
+    proc = _compare_drift(tmp_path / "run", *extra, cwd=tmp_path)
     assert proc.returncode == 2 and message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "run").exists()
 
@@ -297,29 +274,16 @@ def test_compare_refuses_bad_pairs_in_one_line(tmp_path, extra, message):
 def test_compare_runs_given_pairs_and_resumes_only_the_same_set(tmp_path):
     pairs = tmp_path / "pairs.json"
     pairs.write_text(json.dumps([[[-10, -10], [0, 0]], [[-15, -15], [0, 0]]]))
-    run = [
-        sys.executable,
-        "-m",
-        "mintex.compare",
-        "--field",
-        "drift-9",
-        "--solvers",
-        "ponn",
-        "--no-progress",
-        "--out",
-        str(tmp_path / "run"),
-        "--pairs",
-        str(pairs),
-    ]
-    proc = subprocess.run(run + ["--trials", "1"], capture_output=True, text=True, cwd=ROOT)
+    out = tmp_path / "run"
+    proc = _compare_drift(out, "--no-progress", "--pairs", str(pairs), "--trials", "1")
     assert proc.returncode == 0, proc.stderr
-    stored = json.loads((tmp_path / "run" / "pairs.json").read_text())
+    stored = json.loads((out / "pairs.json").read_text())
     assert stored == [[[-10.0, -10.0], [0.0, 0.0]]]
-    proc = subprocess.run(run + ["--resume"], capture_output=True, text=True, cwd=ROOT)
+    proc = _compare_drift(out, "--no-progress", "--pairs", str(pairs), "--resume")
     assert proc.returncode == 0, proc.stderr
-    assert len(json.loads((tmp_path / "run" / "pairs.json").read_text())) == 2
+    assert len(json.loads((out / "pairs.json").read_text())) == 2
     pairs.write_text(json.dumps([[[-5, -10], [0, 0]], [[-15, -15], [0, 0]]]))
-    proc = subprocess.run(run + ["--resume"], capture_output=True, text=True, cwd=ROOT)
+    proc = _compare_drift(out, "--no-progress", "--pairs", str(pairs), "--resume")
     assert proc.returncode == 2 and "--resume: pairs differs" in proc.stderr
 
 
