@@ -300,29 +300,30 @@ def second_derivatives(field: Field, x1, x2, t=0.0):
     arr = field.arrays
     a0, ctr, lam = arr["a0"], arr["center"], arr["Lambda"]
     l11, l12, l22 = lam[:, 0, 0], lam[:, 0, 1], lam[:, 1, 1]
-    u1 = u2 = v1 = v2 = 0.0  # a moving centre's velocity and acceleration
-    if field.moving:
+    if field.moving:  # centres at t, their velocity u and acceleration v; the weights' series
         tt = np.broadcast_to(np.asarray(t, float), x1.shape)[:, None]
         (sa, dsa, ddsa), (s1, u1, v1), (s2, u2, v2) = (_series_stacked(np, c, tt) for c in _motion_columns(field))
         d1, d2 = x1[:, None] - (ctr[:, 0] + s1), x2[:, None] - (ctr[:, 1] + s2)
+        w, dw, ddw = (field.scale * a0 * v for v in (1.0 + sa, dsa, ddsa))
     else:
         d1, d2 = x1[:, None] - ctr[:, 0], x2[:, None] - ctr[:, 1]  # (N, K)
+        if field.time_varying:
+            tt = np.broadcast_to(np.asarray(t, float), x1.shape)[:, None]
+            cos, sin = np.cos(a0 * tt), np.sin(a0 * tt)
+            w = field.scale * 0.5 * a0 * (1.5 + cos)
+            dw, ddw = -field.scale * 0.5 * a0 ** 2 * sin, -field.scale * 0.5 * a0 ** 3 * cos
+        else:
+            w, dw, ddw = field.scale * a0, 0.0 * a0, 0.0 * a0
     q1, q2 = l11 * d1 + l12 * d2, l12 * d1 + l22 * d2  # L d
     g = np.exp(-0.5 * (d1 * q1 + d2 * q2))
-    if field.moving:
-        w, dw, ddw = (field.scale * a0 * v for v in (1.0 + sa, dsa, ddsa))
-    elif field.time_varying:
-        tt = np.broadcast_to(np.asarray(t, float), x1.shape)[:, None]
-        cos, sin = np.cos(a0 * tt), np.sin(a0 * tt)
-        w = field.scale * 0.5 * a0 * (1.5 + cos)
-        dw, ddw = -field.scale * 0.5 * a0 ** 2 * sin, -field.scale * 0.5 * a0 ** 3 * cos
-    else:
-        w, dw, ddw = field.scale * a0, 0.0 * a0, 0.0 * a0
     wg = w * g
     c = field.base + wg.sum(-1)
     grad = (-(wg * q1).sum(-1), -(wg * q2).sum(-1))
     hess = ((wg * (q1 * q1 - l11)).sum(-1), (wg * (q1 * q2 - l12)).sum(-1), (wg * (q2 * q2 - l22)).sum(-1))
-    # dc_i/dt = g (dw + w s), s = (L d) . u; its x-gradient and t-derivative (u, v: centre velocity, acceleration)
+    if not field.moving:  # fixed centres: dc_i/dt = g dw
+        dg = dw * g
+        return c, grad, hess, dg.sum(-1), (-(dg * q1).sum(-1), -(dg * q2).sum(-1)), (ddw * g).sum(-1)
+    # dc_i/dt = g (dw + w s), s = (L d) . u; its x-gradient and t-derivative
     s = q1 * u1 + q2 * u2
     dg = g * (dw + w * s)
     ct_x = (-(dg * q1) + wg * (l11 * u1 + l12 * u2)).sum(-1), (-(dg * q2) + wg * (l12 * u1 + l22 * u2)).sum(-1)
