@@ -17,7 +17,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from mintex.run.rows import credited
+from mintex.run.rows import credited, eligible_cost
 
 THRESHOLDS = (1e-1, 1e-2, 1e-3)
 DELTA_FLOOR = 1e-10  # deltas below this (and negative ones) are drawn at this value on the log axis
@@ -38,14 +38,12 @@ def _key(r: dict) -> tuple:
 
 
 def trial_best(rows: list[dict]) -> dict:
-    """{trial: least credited cost of its rows that may set it (:func:`mintex.physics.evaluate.may_set_best`)}
+    """{trial: least credited cost of its rows that may set it (:func:`mintex.run.rows.eligible_cost`)}
     (trials with none are left out)."""
-    from mintex.physics.evaluate import may_set_best
-
     best: dict = {}
     for r in rows:
-        c = _credited(r)
-        if may_set_best(r) and math.isfinite(c):
+        c = eligible_cost(r)
+        if math.isfinite(c):
             best[r["trial"]] = min(best.get(r["trial"], math.inf), c)
     return best
 
