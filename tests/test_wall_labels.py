@@ -45,8 +45,8 @@ def test_no_label_without_the_box_or_for_a_direct_method():
     assert out.message == "converged" and "wall_contact" not in out.info
     assert not solvers.get("collocation").pontryagin and solvers.get("collocation").solves_box("time_varying")
     assert solvers.get("ponn").pontryagin and not solvers.get("ponn").solves_box("static")
-    assert solvers.get("shooting-scipy").solves_box("static")
-    assert not solvers.get("shooting-scipy").solves_box("time_varying")
+    assert solvers.get("shooting-scipy").solves_box("static") and solvers.get("shooting-scipy").solves_box("time_varying")
+    assert not solvers.get("shooting-gekko").solves_box("time_varying")
 
 
 def test_ponn_says_it_has_no_wall_search_on_a_wall_riding_pair():
@@ -65,5 +65,6 @@ def test_list_states_the_kinds_solved_with_the_box():
     lines = {ln.split()[0]: ln.split()[1:3] for ln in proc.stdout.splitlines()[1:]}
     assert "with the box" in proc.stdout.splitlines()[0]
     assert lines["ponn"] == ["static,time_varying", "none"]
-    assert lines["shooting-scipy"] == ["static,time_varying", "static"]
+    assert lines["shooting-scipy"] == ["static,time_varying", "static,time_varying"]
+    assert lines["pinn-shooting"] == ["static,time_varying", "static,time_varying"]
     assert lines["collocation"] == ["static,time_varying", "static,time_varying"]

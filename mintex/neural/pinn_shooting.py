@@ -10,9 +10,11 @@ training are polished on the PMP system, and the cheapest feasible extremal is k
 - ``polish=lm``: its p(0) and tf seed a Levenberg-Marquardt polish of the co-state single-shooting
   residual (:mod:`mintex.methods.shooting.costate`), the authors' follow-up.
 
-Where the box constrains a static field, ``wall_arcs=true`` (default) also turns the guesses' stretches
-along a wall into wall-riding extremals (:mod:`mintex.methods.shooting.wall_seeded`: tangential
-junctions, exact wall costs); an interior polish cannot ride a wall.  When every polish fails, is
+Where the box constrains, ``wall_arcs=true`` (default) also turns the guesses' stretches along a wall into
+wall-riding extremals (tangential junctions): on static fields by the 2 x 2 arc problems with exact wall
+costs (:mod:`mintex.methods.shooting.wall_seeded`), on time-varying ones by the multi-phase boundary value
+problem with the junction times as unknowns (:mod:`mintex.methods.shooting.wall_bvp`), seeded by the guesses
+and by their polished extremals that leave the box; an interior polish cannot ride a wall.  When every polish fails, is
 infeasible (the evaluator's replay) or leaves the box where the box constrains, or the best costs more,
 the PINN's own answer is returned and the message and ``info["answer"]`` say so (``fallback=false``: a
 failure row instead, to measure the polish alone).  ``guess=line`` starts from the flat-field straight
@@ -37,6 +39,7 @@ from mintex.methods.shooting.bvp import polish_bvp
 from mintex.methods.shooting.costate import CostateSystem
 from mintex.methods.shooting.newton import polish
 from mintex.methods.shooting.ode import HeadingODE
+from mintex.methods.shooting.wall_bvp import ChainOptions, wall_chains
 from mintex.methods.shooting.wall_seeded import WallOptions, wall_polish
 from mintex.neural.pinn.keep import trained
 from mintex.physics.evaluate import box_tolerance, replay_check, wall_clearance
@@ -68,8 +71,9 @@ class PinnShootingOptions:
     rtol: float = 1e-10  # integration tolerance of the shooting and of the returned trajectory
     n_out: int = 501  # samples of the returned trajectory
     stay_in_workspace: bool = True  # fail an extremal that leaves the workspace box (where the box constrains)
-    wall_arcs: bool = True  # static fields, box-constrained: also solve the wall-riding extremals that the
-    #   guesses' wall stretches seed (mintex.methods.shooting.wall_seeded); the cheapest extremal wins
+    wall_arcs: bool = True  # box-constrained: also solve the wall-riding extremals that the guesses' wall
+    #   stretches seed (static: mintex.methods.shooting.wall_seeded, time-varying: .wall_bvp); the cheapest wins
+    wall_chains: int = 16  # time-varying: most distinct wall chains solved per pair
 
 
 def _prefixed(exc: OptionError) -> OptionError:
@@ -87,16 +91,16 @@ class PinnShooting(Solver):
     name = "pinn-shooting"
     order = 5  # ranks: see mintex.run.solvers.Solver
     handles = ("static", "time_varying")
-    pontryagin, box_kinds = True, ("static",)  # wall arcs: static fields
+    pontryagin, box_kinds = True, ("static", "time_varying")  # wall arcs: 2 x 2 arc problems, multi-phase BVP
     requires = ("torch", "scipy", "casadi")
     config_class = PinnShootingOptions
     preset_overrides = {"fast": {}, "smoke": {}}  # the PINN's presets (its own options are the same in both)
-    option_bounds = {"max_nfev": 1, "n_out": 2, "bvp_nodes": 3, "bvp_max_nodes": 3}
+    option_bounds = {"max_nfev": 1, "n_out": 2, "bvp_nodes": 3, "bvp_max_nodes": 3, "wall_chains": 1}
     seed_option = "pinn_seed"  # the PINN guess's torch seed (mintex.run.solvers.Solver)
     seed_at_solve = True  # each solve trains its PINN from scratch
     description = ("per-pair PINN's answer and checkpoints polished on the PMP system (solve_bvp from each whole "
-                   "trajectory, or LM shooting from its p(0); in a constraining box on static fields also "
-                   "wall-riding arcs seeded by them); the PINN's answer when no polish is cheaper")
+                   "trajectory, or LM shooting from its p(0); in a constraining box also wall-riding "
+                   "arcs seeded by them: 2 x 2 arc problems on static fields, a multi-phase BVP on time-varying ones); the PINN's answer when no polish is cheaper")
 
     @classmethod
     def seed_key(cls, options):
@@ -147,13 +151,20 @@ class PinnShooting(Solver):
         self.pinn_cfg = self.pinn_config(self.preset, self.options)
 
     def _walls(self, problem: Problem) -> bool:
-        """Are wall-riding extremals sought on this pair (``wall_arcs``, the box constrains, a static field)?"""
-        return self.cfg.wall_arcs and self.cfg.stay_in_workspace and problem.box_constraint and \
-            not problem.field.time_varying
+        """Are wall-riding extremals sought on this pair (``wall_arcs``, the box constrains)?"""
+        return self.cfg.wall_arcs and self.cfg.stay_in_workspace and problem.box_constraint
 
-    def _wall_extremals(self, problem: Problem, guesses, info: dict):
-        """[(label, trajectory, credited cost)] of the feasible wall-riding extremals the guesses seed, and the
-        Newton steps taken; the search's counts go into ``info``."""
+    def _wall_extremals(self, problem: Problem, guesses, info: dict, leaving=()):
+        """[(label, trajectory, credited cost)] of the feasible wall-riding extremals the guesses (and, on
+        time-varying fields, the polished extremals ``leaving`` the box) seed, and the Newton steps taken; the
+        search's counts go into ``info``."""
+        if problem.field.time_varying:
+            o = self.cfg
+            seeds = [(label, g, False) for label, g in guesses] + [(f"{label} polished", g, False)
+                                                                   for label, g in leaving]
+            found, n = wall_chains(problem, seeds, ChainOptions(max_chains=o.wall_chains, n_out=o.n_out))
+            info.update(wall_seeds=n, wall_chains=len(found))
+            return [(f"wall arcs {k + 1}", f.trajectory, f.cost) for k, f in enumerate(found[:3])], 0
         if self._heading is None:
             self._heading = HeadingODE(problem)
         o = self.cfg
@@ -237,6 +248,7 @@ class PinnShooting(Solver):
             # In the box, up to the evaluator's box_tolerance (as shooting-scipy), where the box constrains.
             tol = box_tolerance(problem.workspace)
             if o.stay_in_workspace and problem.box_constraint and not clearance >= -tol:
+                rec["leaving"] = traj  # a seed of the wall chains (solve pops it)
                 traj, why = None, f"the extremal leaves the workspace by {-clearance:.3g} m"
         cost = float("nan")
         if traj is not None:
@@ -260,16 +272,18 @@ class PinnShooting(Solver):
         else:
             guess = self._line(problem)
             guesses = [("line", guess)]
-        best, first, iters, tried = None, None, 0, []
+        best, first, iters, tried, leaving = None, None, 0, [], []
         for label, g in guesses:  # the cheapest feasible extremal; within TIE the earlier guess (the answer first)
             traj, why, n, cost, rec = self._polish_one(problem, g)
+            if "leaving" in rec:
+                leaving.append((label, rec.pop("leaving")))
             iters += n
             tried.append([label, why or "converged", cost if traj is not None else None])
             first = first or (why, rec)
             if traj is not None and (best is None or cost < best[0] * (1.0 - TIE)):
                 best = (cost, label, traj, rec)
         if self._walls(problem):  # after the interior polishes: a wall-riding extremal must be cheaper
-            walls, n = self._wall_extremals(problem, guesses, info)
+            walls, n = self._wall_extremals(problem, guesses, info, leaving)
             iters += n
             for label, traj, cost in walls:
                 tried.append([label, "converged", cost])

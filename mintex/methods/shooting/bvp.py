@@ -40,7 +40,7 @@ class BvpResult:
     max_residual: float = float("nan")  # solve_bvp's largest relative collocation residual
 
 
-def _unit_jacobian(p1, p2, speed):
+def unit_jacobian(p1, p2, speed):
     """d(-v p/|p|)/dp per node: -v (I/|p| - p p^T/|p|^3) as (2, 2, m)."""
     r = np.hypot(p1, p2)
     r3 = r ** 3
@@ -76,7 +76,7 @@ def polish_bvp(problem: Problem, guess: Trajectory, *, nodes: int = 101, tol: fl
         _, (c1, c2), (c11, c12, c22), _, (ct1, ct2), _ = threat.second_derivatives(f, y[0], y[1], t)
         u1, u2 = costate_velocity(v, y[2], y[3])
         dfdy = np.zeros((4, 4, m))
-        dfdy[0:2, 2:4] = tf * _unit_jacobian(y[2], y[3], v)
+        dfdy[0:2, 2:4] = tf * unit_jacobian(y[2], y[3], v)
         dfdy[2:4, 0:2] = -tf * np.array([[c11, c12], [c12, c22]])
         dfdp = np.empty((4, 1, m))
         dfdp[:, 0] = np.vstack([u1, u2, -c1 - t * ct1, -c2 - t * ct2])  # d/dtf of tf * rhs(x, tau tf)

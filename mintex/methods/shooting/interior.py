@@ -62,6 +62,7 @@ class Interior:
     steps: int  # batched Newton steps
     info: dict = field(default_factory=dict)  # counts for SolverOutput.info
     why: str = ""  # why there is none
+    extremals: list = field(default_factory=list)  # (coarse cost, z, stays in the box) of each distinct one
 
 
 def in_workspace(problem: Problem, x) -> bool:
@@ -96,12 +97,13 @@ def interior_extremal(method: ShootingMethod, problem: Problem, o: ShootingOptio
                                             f"(best residual {best:.3g})"))
     # Coarse costs of the distinct extremals (one stacked integration); drop those leaving the box.
     coarse = method.paths(problem, np.array(distinct), o.newton_rtol)
-    ranked = [(cost, zi) for zi, (x, cost) in zip(distinct, coarse)
-              if not o.stay_in_workspace or in_workspace(problem, x)]
+    every = [(cost, zi, in_workspace(problem, x)) for zi, (x, cost) in zip(distinct, coarse)]
+    ranked = [(cost, zi) for cost, zi, inside in every if inside or not o.stay_in_workspace]
     info["n_outside_workspace"] = len(distinct) - len(ranked)
     info["n_in_workspace"] = len(ranked)
     if not ranked:
-        return Interior(None, iters, info, f"all {len(distinct)} converged extremal(s) leave the workspace")
+        return Interior(None, iters, info, f"all {len(distinct)} converged extremal(s) leave the workspace",
+                        every)
     ranked.sort(key=lambda cz: cz[0])
     if record is not None:
         record.add("newton", lambda: method.trajectory(problem, ranked[0][1], o.newton_rtol, o.n_out)[0])
@@ -116,8 +118,9 @@ def interior_extremal(method: ShootingMethod, problem: Problem, o: ShootingOptio
         best = loose  # LM stopped on xtol short of tol (seen on gridded time-varying fields)
         info["answer"] = "loose polish"
     if best is None:
-        return Interior(None, iters, info, f"polish failed on every converged extremal: {'; '.join(fails)}")
-    return Interior(best, iters, info)
+        return Interior(None, iters, info, f"polish failed on every converged extremal: {'; '.join(fails)}",
+                        every)
+    return Interior(best, iters, info, "", every)
 
 
 def _joined_extremal(method: ShootingMethod, problem: Problem, o: ShootingOptions) -> Extremal | None:
