@@ -23,13 +23,16 @@ V, LAM = 2.0, 0.5
 RIDGE = Field("static", (RBF(1.0, (0.0, -5.0), ((1e-12, 0.0), (0.0, 1.0 / 16.0))),), 1.0, 5.0)
 
 
-def n(x2):
-    return LAM + RIDGE.base + RIDGE.scale * np.exp(-0.5 * (x2 + 5.0) ** 2 / 16.0)
+def n(x2, field=RIDGE):
+    return LAM + field.base + field.scale * field.rbf[0].a0 * np.exp(-0.5 * (x2 + 5.0) ** 2 / 16.0)
 
 
-def snell_arc(y0):
+def snell_arc(y0, field=RIDGE):
     """(horizontal extent, cost) of the extremal from height y0 to its tangential arrival on the
     top wall; x2 = TOP - u^2 removes the 1/sqrt singularity at the wall."""
+    def n(x2):
+        return globals()["n"](x2, field)
+
     nt = n(TOP)
 
     def root(u):
@@ -41,16 +44,17 @@ def snell_arc(y0):
     return dx, cost
 
 
-def exact_cost(start, goal):
-    """Optimum of a start -> top wall -> goal path (start left of goal, both arcs fit)."""
+def exact_cost(start, goal, field=RIDGE):
+    """Optimum of a start -> top wall -> goal path (start left of goal, both arcs fit) on the static ridge
+    ``field`` (RIDGE, or another weight of its peak)."""
     total, extent = 0.0, 0.0
     for y in (start[1], goal[1]):
         if y < TOP:
-            dx, cost = snell_arc(y)
+            dx, cost = snell_arc(y, field)
             total, extent = total + cost, extent + dx
     ride = goal[0] - start[0] - extent
     assert ride > 0, "the test problem must have a boundary arc"
-    return total + n(TOP) * ride / V
+    return total + n(TOP, field) * ride / V
 
 
 def solve(problem, **options):

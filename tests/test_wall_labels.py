@@ -44,27 +44,35 @@ def test_no_label_without_the_box_or_for_a_direct_method():
     out = _Indirect(free).run(free)
     assert out.message == "converged" and "wall_contact" not in out.info
     assert not solvers.get("collocation").pontryagin and solvers.get("collocation").solves_box("time_varying")
-    assert solvers.get("ponn").pontryagin and not solvers.get("ponn").solves_box("static")
+    assert solvers.get("ponn").pontryagin and solvers.get("ponn").solves_box("static")
+    assert solvers.get("pinn").pontryagin and not solvers.get("pinn").solves_box("static")
     assert solvers.get("shooting-scipy").solves_box("static") and solvers.get("shooting-scipy").solves_box("time_varying")
     assert not solvers.get("shooting-gekko").solves_box("time_varying")
 
 
-def test_ponn_says_it_has_no_wall_search_on_a_wall_riding_pair():
-    """The issue's pair: from corner to corner the box's optimum rides the walls (reference 6.189);
-    ponn's interior extremal costs 12.04 and its message says a wall-riding path may be cheaper."""
+def test_ponn_rides_the_walls_on_the_issues_pairs():
+    """The issue's pairs, where ponn's interior extremals cost 12.04 and 7.25 and the start and goal on one wall
+    had no answer: its wall chains reach the box's optima (reference: 6.189, 5.125; along the left wall), and
+    the label says so."""
     from mintex.physics.evaluate import score
 
-    prob = paper_problem("paper-static", (-15.0, -15.0), (15.0, 15.0))
-    out = solvers.get("ponn")(prob, "fast").run(prob)
-    assert out.status == "ok" and score(prob, out).credited_cost > 6.19 * 1.5
-    assert out.message.endswith("no wall-riding search on static fields, so the box's optimum may be cheaper")
+    for start, goal, best, walls in [((-15.0, -15.0), (15.0, 15.0), 6.1893, ["left", "top"]),
+                                     ((-10.0, 1.0), (15.0, 3.0), 5.1252, ["top", "right"]),
+                                     ((-15.0, -5.0), (-15.0, 5.0), 1.17303, ["left"])]:
+        prob = paper_problem("paper-static", start, goal)
+        out = solvers.get("ponn")(prob, "fast").run(prob)
+        ev = score(prob, out)
+        assert out.status == "ok" and ev.feasible and abs(ev.credited_cost - best) <= 2e-4 * best, out.message
+        assert out.info["boundary_arc"] and out.info["boundary_walls"] == walls and out.info["wall_search"]
+        assert "reaches a wall of the box" in out.message and "may be cheaper" not in out.message
 
 
 def test_list_states_the_kinds_solved_with_the_box():
     proc = subprocess.run([sys.executable, "-m", "mintex.solve", "--list"], capture_output=True, text=True)
     lines = {ln.split()[0]: ln.split()[1:3] for ln in proc.stdout.splitlines()[1:]}
     assert "with the box" in proc.stdout.splitlines()[0]
-    assert lines["ponn"] == ["static,time_varying", "none"]
+    assert lines["ponn"] == ["static,time_varying", "static,time_varying"]
+    assert lines["pinn"] == ["static,time_varying", "none"]
     assert lines["shooting-scipy"] == ["static,time_varying", "static,time_varying"]
     assert lines["pinn-shooting"] == ["static,time_varying", "static,time_varying"]
     assert lines["collocation"] == ["static,time_varying", "static,time_varying"]

@@ -29,6 +29,7 @@ from mintex.run.options import OptionError, check_choice
 from mintex.run.solvers import Solver, register
 
 BASES = ("chebyshev", "random")
+WALLS = ("bottom", "top", "left", "right")  # mintex.methods.shooting.wall_geometry.Wall
 MU_REFINED = 1e-6  # LM's initial damping after a refinement (the projection is near a solution)
 
 
@@ -58,6 +59,9 @@ class PonnConfig:
     w_hamiltonian: float = 1.0  # weight of (lam + c - v|p| - H_d) / P (and of (dH_d/dtau - tf dc/dt) / P)
     detours: tuple = (0.0, 0.25, -0.25, 0.6, -0.6, 1.0, -1.0)  # bulge starts, fractions of |xf - x0| (fast PINN)
     s_detours: tuple = (0.2, -0.2)  # S-curve starts crossing the line midway, fractions of |xf - x0|
+    wall_arcs: bool = True  # box-constrained: also solve one-wall paths (mintex.neural.ponn_walls) seeded by the
+    #   wall stretches of the fast-marching path and of the converged starts that leave the box
+    wall_seeds: int = 6  # most distinct wall seeds solved per pair
     fmm_grid: int = 101  # also start from the fast-marching path on this grid (the field's time average on a
     #   time-varying field; 0: no such start): a global guess the neutral shapes can miss
     feature_scale: float = 1.0  # random features: slopes w uniform in [-scale, scale] on z = 2 sigma - 1
@@ -110,17 +114,17 @@ class PonnSolver(Solver):
     name = "ponn"
     order, plot_rank = 11, 9  # ranks: see mintex.run.solvers.Solver
     handles = ("static", "time_varying")
-    pontryagin, box_kinds = True, ()
+    pontryagin, box_kinds = True, ("static", "time_varying")  # wall arcs: mintex.neural.ponn_walls
     requires = ("scipy",)
     description = ("Pontryagin neural network (X-TFC): constrained-expression states, fixed features, "
                    "Gauss-Newton least squares on the PMP residuals, from neutral shapes and the fast-marching "
-                   "path")
+                   "path; in a constraining box also wall-riding chains of such arcs with tangential junctions")
     config_class = PonnConfig
     preset_overrides = {"default": {}, "fast": {"detours": (0.0, 0.25, -0.25, 0.6, -0.6), "s_detours": ()},
                         "smoke": {"detours": (0.0, 0.5), "s_detours": (), "max_iter": 40, "refinements": 1}}
     option_bounds = {"terms": 1, "points": 3, "elements": 1, "max_elements": 1, "refinements": 0, "max_iter": 1,
                      "fmm_grid": 0, "n_out": 2, "feature_scale": 0.0, "stall_window": 1, "stall_drop": 0.0,
-                     "refine_gain": 0.0}
+                     "refine_gain": 0.0, "wall_seeds": 0}
     seed_option = "seed"  # the random features' seed (mintex.run.solvers.Solver)
     seed_at_solve = True  # features are drawn per solve: a repeat's seed needs no new build
 
@@ -153,10 +157,13 @@ class PonnSolver(Solver):
         basis = core.Basis(cfg.basis, cfg.terms, cfg.seed, cfg.feature_scale)
         best, runs, iterations = None, [], 0
         paths = [(label, start_path(problem, a, b)) for label, a, b in starts(cfg)]
+        guides = []  # polylines whose wall stretches seed the wall arcs
         if cfg.fmm_grid:
             from mintex.physics.eikonal import seed_path
 
-            paths.insert(1, ("fmm", polyline_path(seed_path(problem, cfg.fmm_grid)[0])))
+            fmm = seed_path(problem, cfg.fmm_grid)[0]
+            paths.insert(1, ("fmm", polyline_path(fmm)))
+            guides.append(fmm)
         for label, path in paths:
             run = self._from_start(core, problem, basis, path)
             iterations += sum(run["iterations"])
@@ -168,10 +175,22 @@ class PonnSolver(Solver):
                 run["kept"] = not (problem.box_constraint and run["clearance"] < -box_tolerance(problem.workspace))
                 if run["kept"] and (best is None or run["cost"] < best[0]["cost"]):
                     best = (run, traj)
+                if not run["kept"]:
+                    guides.append(traj.x)
             runs.append(run)
             answer = None if best is None else best[1]
             rec.add(label, lambda answer=answer: answer)
         info = {"starts": runs, "basis": cfg.basis}
+        if problem.box_constraint and cfg.wall_arcs:
+            walled, n_seeds, n_solves = self._walls(core, problem, basis, guides)
+            info.update(wall_seeds=n_seeds, wall_arc_solves=n_solves, wall_extremals=len(walled))
+            for cost, traj, record in walled:
+                if np.all(np.isfinite(traj.x)) and wall_clearance(problem.workspace, traj.x) >= \
+                        -box_tolerance(problem.workspace) and (best is None or cost < best[0]["cost"]):
+                    record.update(start="wall arcs", cost=cost, tf=float(traj.t[-1]))
+                    best = (record, traj)
+            if best is not None and best[0]["start"] == "wall arcs":
+                rec.add("wall arcs", lambda answer=best[1]: answer)
         if best is None:
             why = "no start converged" if not any(r["converged"] for r in runs) else \
                 "every converged start leaves the workspace box"
@@ -181,27 +200,56 @@ class PonnSolver(Solver):
             return out
         run, traj = best
         info.update(best_start=run["start"], elements=run["elements"], check_residual=run["check_residual"])
+        info["boundary_arc"] = run["start"] == "wall arcs"
         n_ok = sum(r["converged"] for r in runs)
-        msg = (f"converged from {n_ok}/{len(runs)} starts; best {run['start']}: J = {run['cost']:.8g}, "
+        what = ""
+        if info["boundary_arc"]:
+            info["boundary_walls"] = [WALLS[r["wall"]] for r in run["walls"]]
+            what = f"rides the {' and '.join(info['boundary_walls'])} wall{'s' if len(run['walls']) > 1 else ''}, "
+        msg = (f"converged from {n_ok}/{len(runs)} starts; best {run['start']}: {what}J = {run['cost']:.8g}, "
                f"tf = {run['tf']:.5g} s, {run['elements']} elements, max residual {run['check_residual']:.1e}")
         return SolverOutput("ok", msg, traj, iterations, info, checkpoints=rec.drop_answer(traj))
+
+    def _walls(self, core, problem: Problem, basis, guides):
+        """The one-wall extremals (cost, trajectory, record) the guides' wall stretches seed (at most
+        ``wall_seeds`` distinct ones), the number of seeds and of arc solves."""
+        from mintex.neural.ponn_walls import WallArcs, seeds
+
+        arcs, todo, seen = WallArcs(self, core, problem, basis), [], set()
+        scale = 0.02 * max(np.ptp(problem.workspace, axis=1))
+        for x in guides:
+            for sd in seeds(problem, np.asarray(x, float)):
+                key = (tuple(sd["walls"]), tuple(sd["sigma"]), tuple(round(s / scale) for s in sd["s_in"] + sd["s_out"]))
+                if key not in seen and len(todo) < self.cfg.wall_seeds:
+                    seen.add(key)
+                    todo.append(sd)
+        found = [got for got in (arcs.solve(sd) for sd in todo) if got is not None]
+        return sorted(found, key=lambda f: f[0]), len(todo), arcs.solves
 
     def _from_start(self, core, problem: Problem, basis, path) -> dict:
         """LM from one start, splitting the unresolved elements after each floor; the run's record."""
         cfg = self.cfg
+        res = core.PairResidual(problem, basis, np.linspace(0.0, 1.0, cfg.elements + 1), cfg.points, self.weights)
+        return self.converge(core, problem, basis, res, res.fit(*initial_fields(core, problem, path)))
+
+    @property
+    def weights(self):
+        return self.cfg.w_kinematics, self.cfg.w_costate, self.cfg.w_hamiltonian
+
+    def converge(self, core, problem: Problem, basis, res, theta, refined: bool = False) -> dict:
+        """LM on ``res`` from ``theta``, splitting the unresolved elements after each floor; the run's record
+        (``refined``: theta is near a solution, as after a refinement or from a neighbouring problem's)."""
+        cfg = self.cfg
         check_tol = cfg.check_tol if problem.field.grid is None else cfg.check_tol_grid
-        weights = (cfg.w_kinematics, cfg.w_costate, cfg.w_hamiltonian)
-        res = core.PairResidual(problem, basis, np.linspace(0.0, 1.0, cfg.elements + 1), cfg.points, weights)
-        theta = res.fit(*initial_fields(core, problem, path))
         its, checks = [], []
         for level in range(cfg.refinements + 1):
             theta, r, it = core.levenberg_marquardt(res, theta, cfg.tol, cfg.max_iter, cfg.stall_window,
-                                                    cfg.stall_drop, mu=1e-3 if level == 0 else MU_REFINED)
+                                                    cfg.stall_drop, mu=MU_REFINED if level or refined else 1e-3)
             its.append(it)
             floor = float(np.abs(r).max())
             if not math.isfinite(floor):
                 break
-            probe = core.PairResidual(problem, basis, res.edges, 2 * cfg.points - 1)
+            probe = res.with_points(2 * cfg.points - 1)
             per_element = np.abs(probe.evaluate(theta, jac=False)[0]).reshape(res.E, -1).max(1)
             checks.append(float(per_element.max()))
             if (checks[-1] <= check_tol or floor > cfg.refine_below or level == cfg.refinements
@@ -211,7 +259,7 @@ class PonnSolver(Solver):
             if split.size == 0:
                 break
             edges = np.sort(np.r_[res.edges, 0.5 * (res.edges[split] + res.edges[split + 1])])
-            finer = core.PairResidual(problem, basis, edges, cfg.points, weights)
+            finer = res.with_edges(edges)
             theta, res = finer.refit(res, theta), finer
         check = checks[-1] if checks else math.inf
         ok = bool(check <= check_tol)
@@ -226,9 +274,10 @@ class PonnSolver(Solver):
         return Trajectory(tau * tf, val[:2].T, psi, val[2:4].T)
 
 
-def initial_fields(core, problem: Problem, path, n: int = 1001):
+def initial_fields(core, problem: Problem, path, n: int = 1001, t0: float = 0.0, h_end: float = 0.0):
     """(fields(tau), tf) of a start path: x along it, p = -(lam + c - H_d)/v (cos psi, sin psi) with psi its
-    heading (H = H_d, dH/dpsi = 0), H_d = -tf int_tau^1 dc/dt along it (0 on static fields), tf = length / v."""
+    heading (H = H_d, dH/dpsi = 0), H_d = h_end - tf int_tau^1 dc/dt along it (h_end on static fields),
+    tf = length / v; an arc of a longer path starts at time t0 (t = t0 + tau tf) and ends at H_d = h_end."""
     tq = np.linspace(0.0, 1.0, n)
     x, dx = path(tq)
     speed = np.hypot(dx[0], dx[1])
@@ -236,13 +285,14 @@ def initial_fields(core, problem: Problem, path, n: int = 1001):
     tv = problem.field.time_varying
     hd = np.zeros(n)
     if tv:
-        ct = threat.time_derivative(problem.field, x[0], x[1], tq * tf)
+        ct = threat.time_derivative(problem.field, x[0], x[1], t0 + tq * tf)
         inc = 0.5 * (ct[1:] + ct[:-1]) * np.diff(tq)
         hd[:-1] = -tf * np.cumsum(inc[::-1])[::-1]
+        hd += h_end
 
     def fields(tau):
         xs, dxs = path(tau)
-        c = threat.value(problem.field, xs[0], xs[1], tau * tf)
+        c = threat.value(problem.field, xs[0], xs[1], t0 + tau * tf)
         h = np.interp(tau, tq, hd)
         p = -(problem.lam + c - h) / problem.speed * dxs / np.maximum(np.hypot(dxs[0], dxs[1]), 1e-300)
         return np.vstack([xs, p] + ([h] if tv else []))

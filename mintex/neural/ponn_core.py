@@ -93,11 +93,14 @@ class PairResidual:
     element; ``weights`` of the kinematic, co-state and Hamiltonian rows).  The unknown vector theta holds
     the edge values that are not fixed and the free-function weights of every field, element by element
     (left edge, then the element's weights: the order that makes the condensed system banded), then
-    q = log(tf / tf0)."""
+    q = log(tf / tf0).  An arc of a longer path (``mintex.neural.ponn_walls``) starts at time ``t0``
+    (t = t0 + tau tf) and, on time-varying fields, ends with H_d(1) = ``h_end`` instead of 0."""
 
-    def __init__(self, problem, basis: Basis, edges, n: int, weights=(1.0, 1.0, 1.0)):
+    def __init__(self, problem, basis: Basis, edges, n: int, weights=(1.0, 1.0, 1.0), t0: float = 0.0,
+                 h_end: float = 0.0):
         self.pr, self.basis, self.edges = problem, basis, np.asarray(edges, float)
         self.weights = tuple(float(w) for w in weights)
+        self.t0, self.h_end = float(t0), float(h_end)
         self.E, self.m, self.n = self.edges.size - 1, basis.m, n
         self.h = np.diff(self.edges)
         self.sigma = cgl_points(n)
@@ -118,6 +121,8 @@ class PairResidual:
         self.full = np.zeros(E * stride + nf + 1)
         fixed = [node(0, 0), node(E, 0), node(0, 1), node(E, 1)] + ([node(E, 4)] if self.tv else [])
         self.full[fixed[:4]] = [problem.x0[0], problem.xf[0], problem.x0[1], problem.xf[1]]
+        if self.tv:
+            self.full[fixed[4]] = self.h_end
         self.free = np.setdiff1d(np.arange(self.full.size), fixed)
         colmap = -np.ones(self.full.size, int)
         colmap[self.free] = np.arange(self.free.size)
@@ -144,6 +149,19 @@ class PairResidual:
     def size(self) -> int:
         return self.free.size
 
+    def with_edges(self, edges) -> PairResidual:
+        """The same residual on other tau elements."""
+        return PairResidual(self.pr, self.basis, edges, self.n, self.weights, self.t0, self.h_end)
+
+    def with_points(self, n: int) -> PairResidual:
+        """The unweighted residual at n points per element (the convergence check's)."""
+        return PairResidual(self.pr, self.basis, self.edges, n, (1.0, 1.0, 1.0), self.t0, self.h_end)
+
+    def with_problem(self, problem, t0: float | None = None, h_end: float | None = None) -> PairResidual:
+        """The same mesh for other endpoints (and start time, end value of H_d): theta carries over."""
+        return PairResidual(problem, self.basis, self.edges, self.n, self.weights,
+                            self.t0 if t0 is None else t0, self.h_end if h_end is None else h_end)
+
     def coefficients(self, theta):
         """(fields, E, m + 2) local coefficients and tf."""
         full = self.full.copy()
@@ -158,8 +176,9 @@ class PairResidual:
         val = np.einsum("fek,nk->fen", L, self.B)  # (fields, E, n)
         der = np.einsum("fek,enk->fen", L, self.dB)
         x, p = val[:2], val[2:4]
-        t = self.tau * tf
-        c, grad, hess, ct, ctx, ctt = threat.second_derivatives(pr.field, x[0].ravel(), x[1].ravel(), t.ravel())
+        t = self.tau * tf  # time since the arc's start: d t / d q
+        c, grad, hess, ct, ctx, ctt = threat.second_derivatives(pr.field, x[0].ravel(), x[1].ravel(),
+                                                                (self.t0 + t).ravel())
         c, ct, ctt = (a.reshape(t.shape) for a in (c, ct, ctt))
         grad, hess, ctx = (np.stack(a).reshape(-1, *t.shape) for a in (grad, hess, ctx))
         norm = np.sqrt(p[0] ** 2 + p[1] ** 2 + (1e-12 * self.Pv) ** 2)
@@ -269,7 +288,7 @@ class PairResidual:
         """J = tf int_0^1 (lam + c(x, tau tf)) dtau (Clenshaw-Curtis per element)."""
         L, tf = self.coefficients(theta)
         x = np.einsum("fek,nk->fen", L[:2], self.B)
-        c = threat.value(self.pr.field, x[0].ravel(), x[1].ravel(), (self.tau * tf).ravel())
+        c = threat.value(self.pr.field, x[0].ravel(), x[1].ravel(), (self.t0 + self.tau * tf).ravel())
         return float(tf * self.w.ravel() @ (self.pr.lam + c))
 
     def fit(self, fields, tf: float):
@@ -290,7 +309,7 @@ class PairResidual:
         return full[self.free]
 
     def refit(self, other: PairResidual, theta):
-        """``theta`` of ``other`` (another mesh) carried to this one."""
+        """``theta`` of ``other`` (another mesh of the same arc) carried to this one."""
         tf = other.coefficients(theta)[1]
         return self.fit(lambda tau: other.sample(theta, tau)[0], tf)
 
