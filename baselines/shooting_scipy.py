@@ -96,14 +96,16 @@ class ShootingScipy(Solver):
         if o.bvp_fmm_grid > 1:
             x, _ = seed_path(problem, o.bvp_fmm_grid, field=mean_field(problem.field))
             guesses.append(("fast-marching", path_guess(problem, x), True))
-        for cost, z, _ in sorted(interior.extremals, key=lambda e: e[0])[:o.bvp_extremals]:
+        for _, z, _ in sorted(interior.extremals, key=lambda e: e[0])[:o.bvp_extremals]:
             guesses.append(("sweep extremal", m.trajectory(problem, z, o.newton_rtol, 401)[0], False))
         guesses += [(f"bulge {a:+g}", bulge_guess(problem, a), True) for a in o.bvp_detours]
         walls = o.wall_chain if problem.box_constraint and o.boundary_arcs else 0
-        found, n = wall_chains(problem, guesses, ChainOptions(max_walls=walls, max_chains=o.bvp_chains, n_out=o.n_out))
+        chain_options = ChainOptions(max_walls=walls, max_chains=o.bvp_chains, n_out=o.n_out)
+        found, n = wall_chains(problem, guesses, chain_options)
         info.update(bvp_chains=n, bvp_extremals=len(found))
         if found and (best is None or found[0].cost < best.cost * (1.0 - 1e-9)):
             f = found[0]
-            info.update(answer=f"bvp from {f.label}", boundary_arc=bool(f.chain.walls), bvp_walls=list(f.chain.walls))
+            info.update(answer=f"bvp from {f.label}", boundary_arc=bool(f.chain.walls),
+                        bvp_walls=list(f.chain.walls))
             return Extremal(f.cost, f.trajectory, f.residual), ""
         return best, why + (f"; nor from {n} guessed chains" if best is None else "")

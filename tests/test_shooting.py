@@ -131,18 +131,22 @@ def test_shooting_scipy_time_varying_satisfies_the_transversality_condition():
 
 def test_shooting_scipy_time_varying_multiple_shooting_finds_what_the_sweep_misses():
     """make-benchmark time-varying pair 4 (the paper's problem): no sweep candidate converges; the
-    graph-seeded multiple shooting on the full system does, at collocation's cost."""
+    graph-seeded multiple shooting on the full system does, at collocation's cost, and so does the
+    guessed-chain BVP (``wall_bvp``) on its own."""
     from mintex.compare import make_pairs
 
     field = paper_problem("paper-time-varying").with_box_constraint(False)
     prob = field.with_endpoints(*make_pairs(field, 5, 0, 10.0, None)[4])
-    alone = solver("shooting-scipy", prob, segments=0).solve(prob)
+    alone = solver("shooting-scipy", prob, segments=0, wall_bvp=False).solve(prob)
     assert alone.status == "failed" and "no shooting candidate converged" in alone.message
-    out = solver("shooting-scipy", prob).solve(prob)
-    assert out.status == "ok" and out.info["multiple_shooting"], out.message
-    ev = score(prob, out)
     ref = score(prob, solver("collocation", prob).solve(prob))
-    assert ev.feasible and abs(max(ev.cost, ev.flown_cost) - ref.cost) <= 1e-5 * ref.cost
+    for options in ({"wall_bvp": False}, {"segments": 0}):
+        out = solver("shooting-scipy", prob, **options).solve(prob)
+        assert out.status == "ok", out.message
+        by = out.info["multiple_shooting"] if "wall_bvp" in options else out.info["answer"].startswith("bvp from")
+        assert by
+        ev = score(prob, out)
+        assert ev.feasible and abs(max(ev.cost, ev.flown_cost) - ref.cost) <= 1e-5 * ref.cost
 
 
 def run_cli(*args):

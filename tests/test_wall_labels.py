@@ -46,7 +46,8 @@ def test_no_label_without_the_box_or_for_a_direct_method():
     assert not solvers.get("collocation").pontryagin and solvers.get("collocation").solves_box("time_varying")
     assert solvers.get("ponn").pontryagin and solvers.get("ponn").solves_box("static")
     assert solvers.get("pinn").pontryagin and not solvers.get("pinn").solves_box("static")
-    assert solvers.get("shooting-scipy").solves_box("static") and solvers.get("shooting-scipy").solves_box("time_varying")
+    shooting = solvers.get("shooting-scipy")
+    assert shooting.solves_box("static") and shooting.solves_box("time_varying")
     assert not solvers.get("shooting-gekko").solves_box("time_varying")
 
 

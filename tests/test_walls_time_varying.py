@@ -99,3 +99,16 @@ def test_pinn_shooting_polishes_a_guess_over_the_wall_into_the_time_varying_opti
 def test_pinn_shooting_without_wall_arcs_gives_the_guess_back(guessed):
     out = guessed(wall_arcs=False)
     assert out.info["answer"] == "pinn" and "wall_seeds" not in out.info
+
+
+def test_ponn_rides_the_wall_of_a_time_varying_field(reference):
+    out = solvers.get("ponn")(PROBLEM, "fast").run(PROBLEM)
+    assert out.status == "ok" and out.info["boundary_arc"] and out.info["boundary_walls"] == ["top"], out.message
+    assert out.info["best_start"] == "wall arcs" and "rides the top wall" in out.message
+    check_extremal(out, reference)
+
+
+def test_ponn_without_wall_arcs_misses_the_bracket():
+    out = solvers.get("ponn")(PROBLEM, "fast", {"wall_arcs": False}).run(PROBLEM)
+    assert "wall_seeds" not in out.info
+    assert out.status != "ok" or score(PROBLEM, out).cost > bracket()[1]

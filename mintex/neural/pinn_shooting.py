@@ -14,7 +14,8 @@ Where the box constrains, ``wall_arcs=true`` (default) also turns the guesses' s
 wall-riding extremals (tangential junctions): on static fields by the 2 x 2 arc problems with exact wall
 costs (:mod:`mintex.methods.shooting.wall_seeded`), on time-varying ones by the multi-phase boundary value
 problem with the junction times as unknowns (:mod:`mintex.methods.shooting.wall_bvp`), seeded by the guesses
-and by their polished extremals that leave the box; an interior polish cannot ride a wall.  When every polish fails, is
+and by their polished extremals that leave the box; an interior polish cannot ride a wall.
+When every polish fails, is
 infeasible (the evaluator's replay) or leaves the box where the box constrains, or the best costs more,
 the PINN's own answer is returned and the message and ``info["answer"]`` say so (``fallback=false``: a
 failure row instead, to measure the polish alone).  ``guess=line`` starts from the flat-field straight
@@ -100,7 +101,8 @@ class PinnShooting(Solver):
     seed_at_solve = True  # each solve trains its PINN from scratch
     description = ("per-pair PINN's answer and checkpoints polished on the PMP system (solve_bvp from each whole "
                    "trajectory, or LM shooting from its p(0); in a constraining box also wall-riding "
-                   "arcs seeded by them: 2 x 2 arc problems on static fields, a multi-phase BVP on time-varying ones); the PINN's answer when no polish is cheaper")
+                   "arcs seeded by them: 2 x 2 arc problems on static fields, a multi-phase BVP on time-varying "
+                   "ones); the PINN's answer when no polish is cheaper")
 
     @classmethod
     def seed_key(cls, options):

@@ -219,7 +219,8 @@ class PonnSolver(Solver):
         scale = 0.02 * max(np.ptp(problem.workspace, axis=1))
         for x in guides:
             for sd in seeds(problem, np.asarray(x, float)):
-                key = (tuple(sd["walls"]), tuple(sd["sigma"]), tuple(round(s / scale) for s in sd["s_in"] + sd["s_out"]))
+                ends = tuple(round(s / scale) for s in sd["s_in"] + sd["s_out"])
+                key = (tuple(sd["walls"]), tuple(sd["sigma"]), ends)
                 if key not in seen and len(todo) < self.cfg.wall_seeds:
                     seen.add(key)
                     todo.append(sd)

@@ -31,12 +31,10 @@ import math
 
 import numpy as np
 
-from mintex.methods.shooting.wall_geometry import geometry
+from mintex.methods.shooting.wall_geometry import geometry, ride, ride_samples
 from mintex.methods.shooting.wall_seeded import stretches
-from mintex.problem import threat
 from mintex.problem.trajectory import Trajectory
 
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(16)
 MARGINS = (0.01, 0.04)  # a path's wall stretches: within these fractions of the box's longer side
 
 
@@ -51,7 +49,8 @@ def seeds(problem, x: np.ndarray, max_walls: int = 2) -> list[dict]:
         runs = []
         for w, i, j in stretches(problem, x, frac * box.size):
             e, org, n = box.e[w], box.org[w], box.inward[w]
-            if (i == 0 and abs(n @ (problem.x0 - org)) > tol) or (j == m - 1 and abs(n @ (problem.xf - org)) > tol):
+            off_start, off_goal = abs(n @ (problem.x0 - org)) > tol, abs(n @ (problem.xf - org)) > tol
+            if (i == 0 and off_start) or (j == m - 1 and off_goal):
                 continue
             s_in, s_out = (float(np.clip(e @ (x[k] - org), *box.span[w])) for k in (i, j))
             along = s_out - s_in if s_out != s_in else float(e @ (x[min(j + 1, m - 1)] - x[max(i - 1, 0)]))
@@ -91,7 +90,6 @@ class WallArcs:
     def _arc(self, a, b, polyline, warm, t0: float, h_end: float):
         """ponn's arc from a to b (starting at t0, ending at H_d = h_end): its run record, or None."""
         from mintex.neural.ponn import initial_fields, polyline_path
-
         from mintex.problem.values import ProblemError
 
         core, cfg = self.core, self.solver.cfg
@@ -114,14 +112,6 @@ class WallArcs:
         val, _, _ = run["residual"].sample(run["theta"], np.array([0.0, 1.0]))
         u = -val[2:4] / np.hypot(val[2], val[3])
         return u[:, 0], u[:, 1], float(val[4, 0]) if self.tv else 0.0
-
-    def rise(self, w, sigma, s_in, T, S):
-        """int_T^S dc/dt along the boundary arc on wall w from P(s_in) at T (0 on static fields)."""
-        if not self.tv or S <= T:
-            return 0.0
-        t = T + (S - T) * (_GL_X + 1.0) / 2.0
-        q = self.box.org[w] + (s_in + sigma * self.pb.speed * (t - T))[:, None] * self.box.e[w]
-        return float((S - T) / 2.0 * (_GL_W @ threat.time_derivative(self.pb.field, q[:, 0], q[:, 1], t)))
 
     def initial(self, seed) -> np.ndarray:
         K = len(seed["walls"])
@@ -146,7 +136,7 @@ class WallArcs:
                 s_in[k] = next(zi)
             s_out[k] = seed["s_out"][k] if k == K - 1 and seed["goal_on"] else next(zi)
             s_in[k], s_out[k] = (float(np.clip(q, *spans[k])) for q in (s_in[k], s_out[k]))
-        f, pieces, t, arc_no = [], [], 0.0, 0
+        f, pieces, t, arc_no, h_out = [], [], 0.0, 0, 0.0
         pos, pos_wall = self.pb.x0, None
         for k in range(K + 1):
             last = k == K
@@ -176,7 +166,7 @@ class WallArcs:
                 break
             w, sg = seed["walls"][k], seed["sigma"][k]
             S = T + sg * (s_out[k] - s_in[k]) / v
-            h_out = h_in[k] + self.rise(w, sg, s_in[k], T, S)
+            h_out = h_in[k] + ride(self.pb, w, sg, self._point(w, s_in[k]), T, S)[1]
             pieces.append(("wall", w, sg, s_in[k], T, S, h_in[k]))
             t, pos, pos_wall = S, self._point(w, s_out[k]), w
         return np.array(f), pieces
@@ -250,18 +240,9 @@ class WallArcs:
             if prev is not None and sg * float(box.e[w] @ self._ends(prev)[1]) <= 0:
                 return None  # entered heading the other way
             S = max(S, T)
-            t = np.linspace(T, S, max(8, int(n_out * (S - T) / tf)))
-            x = box.org[w] + (s0 + sg * pb.speed * (t - T))[:, None] * box.e[w]
-            c = threat.value(pb.field, x[:, 0], x[:, 1], t)
-            h = np.full(t.size, h0)
-            if self.tv:
-                rate = threat.time_derivative(pb.field, x[:, 0], x[:, 1], t)
-                h = h0 + np.r_[0.0, np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))]
-            parts.append((t, x, -((pb.lam + c - h) / pb.speed)[:, None] * (sg * box.e[w])[None, :]))
-            if S > T:
-                tq = T + (S - T) * (_GL_X + 1.0) / 2.0
-                xq = box.org[w] + (s0 + sg * pb.speed * (tq - T))[:, None] * box.e[w]
-                cost += float((S - T) / 2.0 * (_GL_W @ (pb.lam + threat.value(pb.field, xq[:, 0], xq[:, 1], tq))))
+            x_in = self._point(w, s0)
+            parts.append(ride_samples(pb, w, sg, x_in, T, S, h0, max(8, int(n_out * (S - T) / tf))))
+            cost += ride(pb, w, sg, x_in, T, S)[0]
             walls.append({"wall": int(w), "sigma": int(sg), "entry_time": float(T), "exit_time": float(S)})
             prev = None
         ts = np.concatenate([q[0] for q in parts])

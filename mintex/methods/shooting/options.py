@@ -44,8 +44,8 @@ class ShootingOptions:
     wall_ray_cost: float = 2.0  # rays of the wall sweep are followed up to this times that cost
     wall_rtol: float = 1e-5  # integration tolerance of the wall sweep (Newton refines at newton_rtol)
     wall_chain: int = 2  # most walls ridden by one path (1: one boundary arc; 2: wall -> arc -> wall)
-    wall_bvp: bool = True  # time-varying: solve_bvp on chains of arcs from guesses (walls where the box constrains)
-    bvp_detours: tuple = (0.25, -0.25, 0.6, -0.6)  # its bulge guesses, fractions of |xf - x0| (beside fast marching)
+    wall_bvp: bool = True  # time-varying: solve_bvp on guessed chains of arcs (walls where the box constrains)
+    bvp_detours: tuple = (0.25, -0.25, 0.6, -0.6)  # its bulge guesses, fractions of |xf - x0| (and fast marching)
     bvp_extremals: int = 4  # its guesses among the sweep's extremals (cheapest first, in the box or not)
     bvp_chains: int = 16  # most distinct chains it solves per pair
     bvp_fmm_grid: int = 101  # nodes across the workspace of its fast-marching guess (mean field; 0 = none)

@@ -33,18 +33,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import cumulative_trapezoid, solve_bvp
+from scipy.integrate import solve_bvp
 
 from mintex.methods.shooting.bvp import unit_jacobian
-from mintex.methods.shooting.wall_geometry import geometry
+from mintex.methods.shooting.wall_geometry import geometry, ride, ride_samples
 from mintex.methods.shooting.wall_seeded import stretches
 from mintex.physics.evaluate import box_tolerance, replay_check, wall_clearance
 from mintex.physics.pmp import analytic_costate, costate_velocity
 from mintex.problem import threat
 from mintex.problem.spec import Problem
 from mintex.problem.trajectory import Trajectory
-
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(16)
 
 
 @dataclass(frozen=True)
@@ -76,7 +74,8 @@ class Chain:
 def chains(problem: Problem, guess: Trajectory, o: ChainOptions = ChainOptions(),
            interior: bool = True) -> list[tuple[Chain, Trajectory]]:
     """The chains a guess seeds, each with its own guess: the guess itself as the interior chain (K = 0;
-    not with ``interior=False``, for a guess that is already an extremal), and every run of 1 .. ``max_walls`` consecutive wall stretches of it (one set per margin), the
+    not with ``interior=False``, for a guess that is already an extremal), and every run of 1 .. ``max_walls``
+    consecutive wall stretches of it (one set per margin), the
     stretches' samples snapped onto their walls and the whole path flown again at speed v
     (:func:`path_guess`), whose times at the stretches' ends are the junction times."""
     box = geometry(problem)
@@ -155,14 +154,6 @@ class _System:
                 dfdp[r, 2 * j - 1] = -g + d * (1.0 - tau) * gt  # d/da_j
         return dfdy, dfdp
 
-    def wall_rise(self, xe, dx, T, S):
-        """int_T^S dc/dt along the boundary arc x(t) = xe + (t - T) dx (0 on static fields)."""
-        if not self.pb.field.time_varying:
-            return 0.0
-        t = T + (S - T) * (_GL_X + 1.0) / 2.0
-        q = xe[:, None] + (t - T)[None, :] * dx[:, None]
-        return float((S - T) / 2.0 * (_GL_W @ threat.time_derivative(self.pb.field, q[0], q[1], t)))
-
     def hamiltonian(self, x, p, t):
         c = float(threat.value(self.pb.field, x[0], x[1], t))
         return self.pb.lam + c - self.pb.speed * float(np.hypot(p[0], p[1]))
@@ -170,9 +161,8 @@ class _System:
     def exit_state(self, k, xe, pe, T, S):
         """(x, p, H) at the exit of boundary arc k (0-based) entered at (xe, pe) at T and left at S."""
         w, s = self.ch.walls[k], self.ch.sigma[k]
-        dx = s * self.pb.speed * self.box.e[w]
-        xo = xe + (S - T) * dx
-        h = self.hamiltonian(xe, pe, T) + self.wall_rise(xe, dx, T, S)
+        xo = xe + (S - T) * s * self.pb.speed * self.box.e[w]
+        h = self.hamiltonian(xe, pe, T) + ride(self.pb, w, s, xe, T, S)[1]
         mag = (self.pb.lam + float(threat.value(self.pb.field, xo[0], xo[1], S)) - h) / self.pb.speed
         return xo, -mag * s * self.box.e[w], h
 
@@ -197,13 +187,16 @@ class _System:
         prm = np.array([*self.ch.times, tf])
         tau = np.linspace(0.0, 1.0, nodes)
         (a1, b1), (a2, b2) = self.pb.workspace
-        p = guess.p if guess.p is not None else np.column_stack(analytic_costate(
-            self.pb.lam, self.pb.speed, threat.value(self.pb.field, guess.x[:, 0], guess.x[:, 1], guess.t), guess.psi))
+        p = guess.p
+        if p is None:
+            c = threat.value(self.pb.field, guess.x[:, 0], guess.x[:, 1], guess.t)
+            p = np.column_stack(analytic_costate(self.pb.lam, self.pb.speed, c, guess.psi))
         y = []
         for j in range(self.K + 1):
             a, b = self.edge(prm, 2 * j), self.edge(prm, 2 * j + 1)
             t = a + tau * (b - a)
-            y += [np.clip(np.interp(t, guess.t, guess.x[:, 0]), a1, b1), np.clip(np.interp(t, guess.t, guess.x[:, 1]), a2, b2),
+            y += [np.clip(np.interp(t, guess.t, guess.x[:, 0]), a1, b1),
+                  np.clip(np.interp(t, guess.t, guess.x[:, 1]), a2, b2),
                   np.interp(t, guess.t, p[:, 0]), np.interp(t, guess.t, p[:, 1])]
         return tau, np.vstack(y), prm
 
@@ -235,7 +228,7 @@ def solve_chain(problem: Problem, guess: Trajectory, chain: Chain, o: ChainOptio
 
 
 def _trajectory(sysm: _System, sol, edges, n_out: int) -> Trajectory:
-    pb, box, K = sysm.pb, sysm.box, sysm.K
+    pb, K = sysm.pb, sysm.K
     tf = edges[-1]
     ts, xs, ps = [], [], []
     for j in range(K + 1):
@@ -248,16 +241,12 @@ def _trajectory(sysm: _System, sol, edges, n_out: int) -> Trajectory:
         if j < K and edges[2 * j + 2] > b:  # the boundary arc k = j
             w, s = sysm.ch.walls[j], sysm.ch.sigma[j]
             S = edges[2 * j + 2]
-            t = np.linspace(b, S, max(10, int(n_out * (S - b) / tf)))
             xe = y[:2, -1]
-            x = xe[None, :] + (t - b)[:, None] * (s * pb.speed * box.e[w])[None, :]
-            h0 = sysm.hamiltonian(xe, y[2:, -1], b)
-            rate = threat.time_derivative(pb.field, x[:, 0], x[:, 1], t) if pb.field.time_varying else 0 * t
-            h = h0 + cumulative_trapezoid(rate, t, initial=0.0)
-            mag = (pb.lam + threat.value(pb.field, x[:, 0], x[:, 1], t) - h) / pb.speed
+            t, x, p = ride_samples(pb, w, s, xe, b, S, sysm.hamiltonian(xe, y[2:, -1], b),
+                                   max(10, int(n_out * (S - b) / tf)))
             ts.append(t)
             xs.append(x)
-            ps.append(-mag[:, None] * (s * box.e[w])[None, :])
+            ps.append(p)
     t = np.concatenate(ts)
     x, p = np.concatenate(xs), np.concatenate(ps)
     keep = np.r_[True, np.diff(t) > 1e-12 * tf]

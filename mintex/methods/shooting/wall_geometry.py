@@ -5,7 +5,8 @@ span) with an inward normal.  A *fan* (:class:`Fan`) is where the rays of the wa
 the points of one wall with the heading +e or -e, or the start or the goal with any heading.  A
 *target* (:class:`Target`) is where an arc ends: the start, the goal, or a tangential arrival on a
 wall.  :func:`wall_cost` and :func:`wall_table` integrate the running cost along a wall,
-:func:`path_cost` along a polyline.  See docs/shooting.md (wall-riding extremals).
+:func:`path_cost` along a polyline; :func:`ride` and :func:`ride_samples` give a boundary arc of a
+time-varying field (its cost, the rise of H, its samples).  See docs/shooting.md (wall-riding extremals).
 """
 
 from __future__ import annotations
@@ -191,3 +192,39 @@ def path_cost(problem: Problem, pts) -> float:
     c = threat.value(problem.field, q[..., 0], q[..., 1], 0.0)
     seg = np.linalg.norm(b - a, axis=1)
     return float(np.sum(0.5 * seg[:, None] * wg[None, :] * (problem.lam + c)) / problem.speed)
+
+
+_GL16_X, _GL16_W = np.polynomial.legendre.leggauss(16)
+
+
+def _ride_points(problem: Problem, wall, sigma, x_in, T, t):
+    velocity = sigma * problem.speed * geometry(problem).e[wall]
+    return np.asarray(x_in, float)[None, :] + (t - T)[:, None] * velocity[None, :]
+
+
+def ride(problem: Problem, wall, sigma, x_in, T, S) -> tuple[float, float]:
+    """(int_T^S (lam + c) dt, int_T^S dc/dt dt) along the boundary arc on ``wall`` that leaves x_in at T with the
+    heading sigma e (16-point Gauss-Legendre; the second is H's rise along the arc, 0 on static fields)."""
+    if not S > T:
+        return 0.0, 0.0
+    t = T + (S - T) * (_GL16_X + 1.0) / 2.0
+    x = _ride_points(problem, wall, sigma, x_in, T, t)
+    w = (S - T) / 2.0 * _GL16_W
+    cost = float(w @ (problem.lam + threat.value(problem.field, x[:, 0], x[:, 1], t)))
+    if not problem.field.time_varying:
+        return cost, 0.0
+    return cost, float(w @ threat.time_derivative(problem.field, x[:, 0], x[:, 1], t))
+
+
+def ride_samples(problem: Problem, wall, sigma, x_in, T, S, h_in: float, n: int):
+    """(t, x, p) at n times of that boundary arc, H starting at h_in and rising by dc/dt (trapezoids), and
+    p = -(lam + c - H)/v sigma e: H and dH/dpsi = 0 hold; p' = -grad c does not (the constraint's multiplier
+    takes up its normal part)."""
+    t = np.linspace(T, S, n)
+    x = _ride_points(problem, wall, sigma, x_in, T, t)
+    h = np.full(n, float(h_in))
+    if problem.field.time_varying:
+        rate = threat.time_derivative(problem.field, x[:, 0], x[:, 1], t)
+        h += np.r_[0.0, np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))]
+    mag = (problem.lam + threat.value(problem.field, x[:, 0], x[:, 1], t) - h) / problem.speed
+    return t, x, -mag[:, None] * (sigma * geometry(problem).e[wall])[None, :]
