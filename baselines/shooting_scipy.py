@@ -62,12 +62,15 @@ class ShootingScipy(Solver):
             search = wall_extremal(m.ode.at(problem), m.graph, o, np.inf if best is None else best.cost)
             info.update(search.info)
             iters += info.get("wall_newton_steps", 0)
+            info["wall_candidates"] = int(info.get("n_boundary_extremals", 0))
             if search.best is not None and (best is None or search.best.cost < best.cost):
                 best = search.best
                 info["boundary_arc"] = True
             why += "; no wall-riding extremal either" if best is None else ""
         if o.wall_bvp and problem.field.time_varying:
             best, why = self._bvp(problem, interior, best, why, info)
+        if problem.box_constraint and not (o.boundary_arcs and (walls or o.wall_bvp)):
+            info["wall_search"] = False  # turned off by the options
         if best is None:
             return SolverOutput("failed", why, None, iters, info, checkpoints=rec.checkpoints)
         cost, traj, res = best
@@ -103,6 +106,8 @@ class ShootingScipy(Solver):
         chain_options = ChainOptions(max_walls=walls, max_chains=o.bvp_chains, n_out=o.n_out)
         found, n = wall_chains(problem, guesses, chain_options)
         info.update(bvp_chains=n, bvp_extremals=len(found))
+        if walls:
+            info["wall_candidates"] = sum(bool(f.chain.walls) for f in found)
         if found and (best is None or found[0].cost < best.cost * (1.0 - 1e-9)):
             f = found[0]
             info.update(answer=f"bvp from {f.label}", boundary_arc=bool(f.chain.walls),

@@ -77,3 +77,22 @@ def test_list_states_the_kinds_solved_with_the_box():
     assert lines["shooting-scipy"] == ["static,time_varying", "static,time_varying"]
     assert lines["pinn-shooting"] == ["static,time_varying", "static,time_varying"]
     assert lines["collocation"] == ["static,time_varying", "static,time_varying"]
+
+
+@pytest.mark.parametrize("info, note", [
+    ({"wall_candidates": 0, "boundary_arc": False}, "; no wall-riding candidate found"),
+    ({"wall_candidates": 2, "boundary_arc": False}, "; 2 wall-riding candidates found, none cheaper"),
+    ({"wall_candidates": 1, "boundary_arc": True}, ""),
+    ({"wall_search": False}, "; no wall-riding search on static fields, so the box's optimum may be cheaper"),
+])
+def test_a_searched_interior_answer_says_what_the_wall_search_found(info, note):
+    class Searched(_Indirect):
+        def solve(self, problem):
+            from mintex.problem.trajectory import SolverOutput
+
+            return SolverOutput("ok", "converged", line(problem), info=dict(info))
+
+    prob = paper_problem("paper-static", (-10.0, -10.0), (10.0, 8.0))
+    out = Searched(prob).run(prob)
+    assert out.message.startswith("converged; interior: ") and out.message.endswith(note or "m from the nearest wall")
+    assert out.info["wall_search"] is ("wall_search" not in info)

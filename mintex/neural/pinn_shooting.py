@@ -287,11 +287,14 @@ class PinnShooting(Solver):
         if self._walls(problem):  # after the interior polishes: a wall-riding extremal must be cheaper
             walls, n = self._wall_extremals(problem, guesses, info, leaving)
             iters += n
+            info["wall_candidates"] = len(walls)
             for label, traj, cost in walls:
                 tried.append([label, "converged", cost])
                 if best is None or cost < best[0] * (1.0 - TIE):
                     best = (cost, label, traj, {"wall_clearance": wall_clearance(problem.workspace, traj.x)})
         info["polishes"] = tried  # [label, outcome, credited cost of a feasible extremal] per guess
+        if problem.box_constraint and not self._walls(problem):
+            info["wall_search"] = False  # turned off by the options
         info.update(best[3] if best else first[1])
         what = f"{o.polish} from the {o.guess} guess"
         traj, why = (best[2], "") if best else (None, first[0])

@@ -181,12 +181,16 @@ class PonnSolver(Solver):
             answer = None if best is None else best[1]
             rec.add(label, lambda answer=answer: answer)
         info = {"starts": runs, "basis": cfg.basis}
+        if problem.box_constraint and not cfg.wall_arcs:
+            info["wall_search"] = False  # turned off by the options
         if problem.box_constraint and cfg.wall_arcs:
             walled, n_seeds, n_solves = self._walls(core, problem, basis, guides)
-            info.update(wall_seeds=n_seeds, wall_arc_solves=n_solves, wall_extremals=len(walled))
-            for cost, traj, record in walled:
-                if np.all(np.isfinite(traj.x)) and wall_clearance(problem.workspace, traj.x) >= \
-                        -box_tolerance(problem.workspace) and (best is None or cost < best[0]["cost"]):
+            inside = [w for w in walled if np.all(np.isfinite(w[1].x))
+                      and wall_clearance(problem.workspace, w[1].x) >= -box_tolerance(problem.workspace)]
+            info.update(wall_seeds=n_seeds, wall_arc_solves=n_solves, wall_extremals=len(walled),
+                        wall_candidates=len(inside))
+            for cost, traj, record in inside:
+                if best is None or cost < best[0]["cost"]:
                     record.update(start="wall arcs", cost=cost, tf=float(traj.t[-1]))
                     best = (record, traj)
             if best is not None and best[0]["start"] == "wall arcs":
@@ -194,6 +198,8 @@ class PonnSolver(Solver):
         if best is None:
             why = "no start converged" if not any(r["converged"] for r in runs) else \
                 "every converged start leaves the workspace box"
+            if "wall_seeds" in info:
+                why += f", and no wall-riding chain converged ({info['wall_seeds']} seeds)"
             out = SolverOutput.failed(f"{why} ({len(runs)} starts; least check residual "
                                       f"{min(r['check_residual'] for r in runs):.2g})", **info)
             out.iterations, out.checkpoints = iterations, rec.checkpoints

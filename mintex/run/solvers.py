@@ -185,18 +185,25 @@ class Solver:
     def wall_label(self, problem: Problem, out: SolverOutput) -> SolverOutput:
         """A Pontryagin answer on the box-constrained problem, labelled: ``info["wall_contact"]`` (the path
         comes within the miss tolerance of a wall), ``info["wall_search"]`` (this solver seeks wall-riding
-        paths on this field kind) and the message saying both."""
+        paths on this field kind) and the message saying both; where the search ran (``info["wall_candidates"]``:
+        the feasible wall-riding candidates it found) and the answer is not one (``info["boundary_arc"]``
+        false), the message says that no candidate was found or that none was cheaper."""
         from mintex.physics.evaluate import miss_tolerance, wall_clearance
 
         if out.status != "ok" or out.trajectory is None:
             return out
         clear = wall_clearance(problem.workspace, out.trajectory.x)
         contact = bool(clear <= miss_tolerance(problem.workspace))
-        search = self.solves_box(problem.field.kind)
+        # a solver whose options turned its wall search off says so with info["wall_search"] = False
+        search = self.solves_box(problem.field.kind) and out.info.get("wall_search", True) is not False
         note = "reaches a wall of the box" if contact else f"interior: {clear:.3g} m from the nearest wall"
         if not search:
             note += (f"; no wall-riding search on {problem.field.kind} fields, so the box's optimum may be "
                      "cheaper")
+        elif "wall_candidates" in out.info and not out.info.get("boundary_arc"):
+            n = int(out.info["wall_candidates"])
+            note += "; no wall-riding candidate found" if n == 0 else \
+                f"; {n} wall-riding candidate{'s' if n > 1 else ''} found, none cheaper"
         return replace(out, message=f"{out.message}; {note}" if out.message else note,
                        info={**out.info, "wall_contact": contact, "wall_search": search})
 
