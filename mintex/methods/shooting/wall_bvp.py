@@ -124,14 +124,35 @@ class _System:
         self.h_unit = problem.lam + problem.field.level
         self.p_unit = self.h_unit / problem.speed
 
+    # The parameters q are the segments' durations: exp(q) of the interior arcs (so > 0), q^2 of the boundary
+    # arcs (>= 0; 0 is a touch point): every solution has its junctions in order.
     @staticmethod
-    def edge(prm, i):
-        return 0.0 if i == 0 else prm[i - 1]
+    def durations(q):
+        q = np.asarray(q, float)
+        return np.where(np.arange(q.size) % 2 == 0, np.exp(np.minimum(q, 50.0)), q * q)
+
+    @staticmethod
+    def duration_rates(q):
+        q = np.asarray(q, float)
+        return np.where(np.arange(q.size) % 2 == 0, np.exp(np.minimum(q, 50.0)), 2.0 * q)
+
+    def edges(self, q):
+        """(0, T_1, S_1, ..., T_K, S_K, tf)."""
+        return np.r_[0.0, np.cumsum(self.durations(q))]
+
+    @staticmethod
+    def parameters(edges):
+        """q of the edges (None where an interior arc has no positive duration)."""
+        d = np.diff(np.asarray(edges, float))
+        if np.any(d[0::2] <= 0):
+            return None
+        return np.where(np.arange(d.size) % 2 == 0, np.log(np.maximum(d, 1e-300)), np.sqrt(np.maximum(d, 0.0)))
 
     def fun(self, tau, y, prm):
         f, v, out = self.pb.field, self.pb.speed, np.empty_like(y)
+        e = self.edges(prm)
         for j in range(self.K + 1):
-            a, b = self.edge(prm, 2 * j), self.edge(prm, 2 * j + 1)
+            a, b = e[2 * j], e[2 * j + 1]
             r = slice(4 * j, 4 * j + 4)
             c1, c2 = threat.gradient(f, y[4 * j], y[4 * j + 1], a + tau * (b - a))
             out[r] = (b - a) * np.vstack([*costate_velocity(v, y[4 * j + 2], y[4 * j + 3]), -c1, -c2])
@@ -139,9 +160,10 @@ class _System:
 
     def fun_jac(self, tau, y, prm):
         f, v, m, n = self.pb.field, self.pb.speed, tau.size, y.shape[0]
-        dfdy, dfdp = np.zeros((n, n, m)), np.zeros((n, prm.size, m))
+        dfdy, dfde = np.zeros((n, n, m)), np.zeros((n, prm.size, m))  # dfde[:, i - 1]: d/d edge i
+        e = self.edges(prm)
         for j in range(self.K + 1):
-            a, b = self.edge(prm, 2 * j), self.edge(prm, 2 * j + 1)
+            a, b = e[2 * j], e[2 * j + 1]
             d, r = b - a, slice(4 * j, 4 * j + 4)
             x1, x2, p1, p2 = y[4 * j:4 * j + 4]
             _, (c1, c2), (c11, c12, c22), _, (ct1, ct2), _ = threat.second_derivatives(f, x1, x2, a + tau * d)
@@ -149,10 +171,12 @@ class _System:
             dfdy[4 * j + 2:4 * j + 4, 4 * j:4 * j + 2] = -d * np.array([[c11, c12], [c12, c22]])
             g = np.vstack([*costate_velocity(v, p1, p2), -c1, -c2])
             gt = np.vstack([0 * tau, 0 * tau, -ct1, -ct2])
-            dfdp[r, 2 * j] = g + d * tau * gt  # d/db_j
+            dfde[r, 2 * j] = g + d * tau * gt  # d/db_j
             if j > 0:
-                dfdp[r, 2 * j - 1] = -g + d * (1.0 - tau) * gt  # d/da_j
-        return dfdy, dfdp
+                dfde[r, 2 * j - 1] = -g + d * (1.0 - tau) * gt  # d/da_j
+        # edge i = sum of the durations l < i: d/dq_l = rate_l * sum over the edges after l
+        later = np.cumsum(dfde[:, ::-1], axis=1)[:, ::-1]
+        return dfdy, later * self.duration_rates(prm)[None, :, None]
 
     def hamiltonian(self, x, p, t):
         c = float(threat.value(self.pb.field, x[0], x[1], t))
@@ -166,8 +190,9 @@ class _System:
         mag = (self.pb.lam + float(threat.value(self.pb.field, xo[0], xo[1], S)) - h) / self.pb.speed
         return xo, -mag * s * self.box.e[w], h
 
-    def bc(self, ya, yb, prm):
+    def bc(self, ya, yb, q):
         pb, box = self.pb, self.box
+        prm = self.edges(q)[1:]
         res = [ya[0] - pb.x0[0], ya[1] - pb.x0[1]]
         for k in range(self.K):
             w = self.ch.walls[k]
@@ -184,7 +209,8 @@ class _System:
         """(tau, y (4 (K + 1), nodes), prm) from the guess: its positions (clipped into the box) and co-states
         at each interior arc's times."""
         tf = float(guess.t[-1])
-        prm = np.array([*self.ch.times, tf])
+        e = np.array([0.0, *self.ch.times, tf])
+        prm = self.parameters(e)
         tau = np.linspace(0.0, 1.0, nodes)
         (a1, b1), (a2, b2) = self.pb.workspace
         p = guess.p
@@ -193,7 +219,7 @@ class _System:
             p = np.column_stack(analytic_costate(self.pb.lam, self.pb.speed, c, guess.psi))
         y = []
         for j in range(self.K + 1):
-            a, b = self.edge(prm, 2 * j), self.edge(prm, 2 * j + 1)
+            a, b = e[2 * j], e[2 * j + 1]
             t = a + tau * (b - a)
             y += [np.clip(np.interp(t, guess.t, guess.x[:, 0]), a1, b1),
                   np.clip(np.interp(t, guess.t, guess.x[:, 1]), a2, b2),
@@ -206,6 +232,8 @@ def solve_chain(problem: Problem, guess: Trajectory, chain: Chain, o: ChainOptio
     None and the reason."""
     sysm = _System(problem, chain)
     tau, y0, prm0 = sysm.initial(guess, o.nodes)
+    if prm0 is None:
+        return None, "the guess's junction times are out of order", np.nan
     if not np.all(np.isfinite(y0)) or np.any(np.hypot(y0[2::4], y0[3::4]) == 0):
         return None, "the guess has non-finite or zero co-states", np.nan
     with np.errstate(all="ignore"):
@@ -216,13 +244,13 @@ def solve_chain(problem: Problem, guess: Trajectory, chain: Chain, o: ChainOptio
             return None, f"solve_bvp raised: {exc}", np.nan
     if not sol.success:
         return None, f"solve_bvp: {sol.message}", np.nan
-    prm = np.asarray(sol.p, float)
-    edges = np.r_[0.0, prm]
-    tf = float(prm[-1])
-    durations = np.diff(edges)
-    if not (np.all(np.isfinite(edges)) and tf > 0 and np.all(durations[0::2] > 0)
-            and np.all(durations[1::2] >= -1e-9 * tf)):
-        return None, "the junction times are out of order", np.nan
+    edges = sysm.edges(sol.p)
+    if not np.all(np.isfinite(edges)):
+        return None, "the junction times are not finite", np.nan
+    for k, (w, s) in enumerate(zip(chain.walls, chain.sigma)):  # arrives heading along sigma e, not against it
+        pe = sol.sol(1.0)[4 * k + 2:4 * k + 4]
+        if not -s * float(sysm.box.e[w] @ pe) > 0:
+            return None, "a boundary arc is entered heading the other way", np.nan
     res = float(np.max(sol.rms_residuals)) if sol.rms_residuals.size else np.nan
     return _trajectory(sysm, sol, edges, o.n_out), "", res
 
