@@ -62,6 +62,10 @@ def main(argv=None) -> int:
     if not (run / "pairs.json").is_file():
         print(f"pooled_best: {run}: not a run folder (no pairs.json)", file=sys.stderr)
         return 2
+    for p in args.others:
+        if not Path(p).is_file():
+            print(f"pooled_best: --with {p}: no such file", file=sys.stderr)
+            return 2
     mine = run_rows(run)
     pool = mine + [r for p in args.others for r in csv_rows(Path(p))]
     best: dict[tuple, tuple[float, str]] = {}
