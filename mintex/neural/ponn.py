@@ -56,6 +56,9 @@ class PonnConfig:
     w_kinematics: float = 1.0  # weight of (dx/dtau + tf v p/|p|) / S
     w_costate: float = 0.05  # weight of (dp/dtau + tf grad c) / (P/v): 0.05 measured 3x fewer LM iterations
     #   than 1 on the paper field (|tf grad c| reaches ~100 P/v near its narrow peaks)
+    retry_w_costate: float = 1.0  # time-varying: a start that does not converge is run again with this co-state
+    #   weight (0: no retry); measured on the box-constrained time-varying pairs: each weight alone reaches
+    #   extremals the other misses (docs/results/2026-12-25)
     w_hamiltonian: float = 1.0  # weight of (lam + c - v|p| - H_d) / P (and of (dH_d/dtau - tf dc/dt) / P)
     detours: tuple = (0.0, 0.25, -0.25, 0.6, -0.6, 1.0, -1.0)  # bulge starts, fractions of |xf - x0| (fast PINN)
     s_detours: tuple = (0.2, -0.2)  # S-curve starts crossing the line midway, fractions of |xf - x0|
@@ -124,7 +127,7 @@ class PonnSolver(Solver):
                         "smoke": {"detours": (0.0, 0.5), "s_detours": (), "max_iter": 40, "refinements": 1}}
     option_bounds = {"terms": 1, "points": 3, "elements": 1, "max_elements": 1, "refinements": 0, "max_iter": 1,
                      "fmm_grid": 0, "n_out": 2, "feature_scale": 0.0, "stall_window": 1, "stall_drop": 0.0,
-                     "refine_gain": 0.0, "wall_seeds": 0}
+                     "refine_gain": 0.0, "wall_seeds": 0, "retry_w_costate": 0.0}
     seed_option = "seed"  # the random features' seed (mintex.run.solvers.Solver)
     seed_at_solve = True  # features are drawn per solve: a repeat's seed needs no new build
 
@@ -166,6 +169,10 @@ class PonnSolver(Solver):
             guides.append(fmm)
         for label, path in paths:
             run = self._from_start(core, problem, basis, path)
+            if not run["converged"] and problem.field.time_varying and cfg.retry_w_costate > 0:
+                again = self._from_start(core, problem, basis, path, cfg.retry_w_costate)
+                iterations += sum(run["iterations"])
+                run = {**again, "retried": True} if again["converged"] else run
             iterations += sum(run["iterations"])
             res, theta = run.pop("residual"), run.pop("theta")
             run["start"] = label
@@ -233,10 +240,12 @@ class PonnSolver(Solver):
         found = [got for got in (arcs.solve(sd) for sd in todo) if got is not None]
         return sorted(found, key=lambda f: f[0]), len(todo), arcs.solves
 
-    def _from_start(self, core, problem: Problem, basis, path) -> dict:
-        """LM from one start, splitting the unresolved elements after each floor; the run's record."""
+    def _from_start(self, core, problem: Problem, basis, path, w_costate: float | None = None) -> dict:
+        """LM from one start (with the co-state weight ``w_costate``, default the option's), splitting the
+        unresolved elements after each floor; the run's record."""
         cfg = self.cfg
-        res = core.PairResidual(problem, basis, np.linspace(0.0, 1.0, cfg.elements + 1), cfg.points, self.weights)
+        weights = self.weights if w_costate is None else (cfg.w_kinematics, w_costate, cfg.w_hamiltonian)
+        res = core.PairResidual(problem, basis, np.linspace(0.0, 1.0, cfg.elements + 1), cfg.points, weights)
         return self.converge(core, problem, basis, res, res.fit(*initial_fields(core, problem, path)))
 
     @property
