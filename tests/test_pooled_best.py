@@ -20,4 +20,5 @@ def test_a_folder_that_is_no_run_is_refused(tmp_path):
 def test_a_missing_with_file_is_refused(tmp_path):
     (tmp_path / "pairs.json").write_text("[]")
     proc = run(str(tmp_path), "--with", str(tmp_path / "nope.csv"))
-    assert proc.returncode == 2 and proc.stderr.strip().count("\n") == 0 and "nope.csv: no such file" in proc.stderr
+    assert proc.returncode == 2 and proc.stderr.strip().count("\n") == 0
+    assert "nope.csv: no such file" in proc.stderr

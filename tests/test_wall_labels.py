@@ -94,5 +94,6 @@ def test_a_searched_interior_answer_says_what_the_wall_search_found(info, note):
 
     prob = paper_problem("paper-static", (-10.0, -10.0), (10.0, 8.0))
     out = Searched(prob).run(prob)
-    assert out.message.startswith("converged; interior: ") and out.message.endswith(note or "m from the nearest wall")
+    assert out.message.startswith("converged; interior: ")
+    assert out.message.endswith(note or "m from the nearest wall")
     assert out.info["wall_search"] is ("wall_search" not in info)

@@ -89,7 +89,7 @@ class WallArcs:
 
     def _arc(self, a, b, polyline, warm, t0: float, h_end: float):
         """ponn's arc from a to b (starting at t0, ending at H_d = h_end): its run record, or None."""
-        from mintex.neural.ponn import initial_fields, polyline_path
+        from mintex.neural.ponn_starts import initial_fields, polyline_path
         from mintex.problem.values import ProblemError
 
         core, cfg = self.core, self.solver.cfg
