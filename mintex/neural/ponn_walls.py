@@ -17,12 +17,12 @@ from s_in_k to s_out_k.  The junction unknowns z solve the junction conditions F
   the chain ends on the wall at the goal, (H_in + int dc/dt) / (lam + level) = H(tf) = 0.
 
 F is solved by Newton's method with a finite-difference Jacobian updated by Broyden's rule; every
-evaluation solves the two arcs by ponn's Levenberg-Marquardt, warm-started from the last ones (same mesh,
-new ends).  The arcs are the multi-segment route of the Theory of Functional Connections with the
+evaluation solves the chain's arcs by ponn's Levenberg-Marquardt, warm-started from the last ones (same
+mesh, new ends).  The arcs are the multi-segment route of the Theory of Functional Connections with the
 junctions as an outer root-find, not one stacked least squares: each arc keeps ponn's banded solver.
 Seeds: the wall stretches (:func:`mintex.methods.shooting.wall_seeded.stretches`) of the fast-marching path
-in the box and of ponn's converged starts that leave it.  One wall per path: chains over two walls are not
-sought.  See docs/pinn.md (``ponn``, wall arcs).
+in the box and of ponn's converged starts that leave it; chains over more than two walls are not sought.
+See docs/pinn.md (``ponn``, wall arcs).
 """
 
 from __future__ import annotations
