@@ -29,7 +29,6 @@ from mintex.run.options import OptionError, check_choice
 from mintex.run.solvers import Solver, register
 
 BASES = ("chebyshev", "random")
-WALLS = ("bottom", "top", "left", "right")  # mintex.methods.shooting.wall_geometry.Wall
 MU_REFINED = 1e-6  # LM's initial damping after a refinement (the projection is near a solution)
 
 
@@ -62,8 +61,9 @@ class PonnConfig:
     w_hamiltonian: float = 1.0  # weight of (lam + c - v|p| - H_d) / P (and of (dH_d/dtau - tf dc/dt) / P)
     detours: tuple = (0.0, 0.25, -0.25, 0.6, -0.6, 1.0, -1.0)  # bulge starts, fractions of |xf - x0| (fast PINN)
     s_detours: tuple = (0.2, -0.2)  # S-curve starts crossing the line midway, fractions of |xf - x0|
-    wall_arcs: bool = True  # box-constrained: also solve one-wall paths (mintex.neural.ponn_walls) seeded by the
-    #   wall stretches of the fast-marching path and of the converged starts that leave the box
+    wall_arcs: bool = True  # box-constrained: also solve wall-riding chains over up to two walls
+    #   (mintex.neural.ponn_walls) seeded by the wall stretches of the fast-marching path and of the converged
+    #   starts that leave the box
     wall_seeds: int = 6  # most distinct wall seeds solved per pair
     fmm_grid: int = 101  # also start from the fast-marching path on this grid (the field's time average on a
     #   time-varying field; 0: no such start): a global guess the neutral shapes can miss
@@ -130,11 +130,11 @@ class PonnSolver(Solver):
             guides.append(fmm)
         for label, path in paths:
             run = self._from_start(core, problem, basis, path)
+            iterations += sum(run["iterations"])
             if not run["converged"] and problem.field.time_varying and cfg.retry_w_costate > 0:
                 again = self._from_start(core, problem, basis, path, cfg.retry_w_costate)
-                iterations += sum(run["iterations"])
+                iterations += sum(again["iterations"])
                 run = {**again, "retried": True} if again["converged"] else run
-            iterations += sum(run["iterations"])
             res, theta = run.pop("residual"), run.pop("theta")
             run["start"] = label
             if run["converged"]:
@@ -178,15 +178,17 @@ class PonnSolver(Solver):
         n_ok = sum(r["converged"] for r in runs)
         what = ""
         if info["boundary_arc"]:
-            info["boundary_walls"] = [WALLS[r["wall"]] for r in run["walls"]]
+            from mintex.methods.shooting.wall_geometry import Wall
+
+            info["boundary_walls"] = [Wall(r["wall"]).label for r in run["walls"]]
             what = f"rides the {' and '.join(info['boundary_walls'])} wall{'s' if len(run['walls']) > 1 else ''}, "
         msg = (f"converged from {n_ok}/{len(runs)} starts; best {run['start']}: {what}J = {run['cost']:.8g}, "
                f"tf = {run['tf']:.5g} s, {run['elements']} elements, max residual {run['check_residual']:.1e}")
         return SolverOutput("ok", msg, traj, iterations, info, checkpoints=rec.drop_answer(traj))
 
     def _walls(self, core, problem: Problem, basis, guides):
-        """The one-wall extremals (cost, trajectory, record) the guides' wall stretches seed (at most
-        ``wall_seeds`` distinct ones), the number of seeds and of arc solves."""
+        """The wall-riding extremals (cost, trajectory, record) the guides' wall stretches seed (at most
+        ``wall_seeds`` distinct chains), the number of seeds and of arc solves."""
         from mintex.neural.ponn_walls import WallArcs, seeds
 
         arcs, todo, seen = WallArcs(self, core, problem, basis), [], set()

@@ -31,9 +31,8 @@ import math
 
 import numpy as np
 
-from mintex.methods.shooting.wall_geometry import geometry, ride, ride_samples
+from mintex.methods.shooting.wall_geometry import geometry, joined, ride, ride_samples
 from mintex.methods.shooting.wall_seeded import stretches
-from mintex.problem.trajectory import Trajectory
 
 MARGINS = (0.01, 0.04)  # a path's wall stretches: within these fractions of the box's longer side
 
@@ -245,11 +244,7 @@ class WallArcs:
             cost += ride(pb, w, sg, x_in, T, S)[0]
             walls.append({"wall": int(w), "sigma": int(sg), "entry_time": float(T), "exit_time": float(S)})
             prev = None
-        ts = np.concatenate([q[0] for q in parts])
-        xs, ps = np.concatenate([q[1] for q in parts]), np.concatenate([q[2] for q in parts])
-        keep = np.r_[True, np.diff(ts) > 1e-12 * tf]
-        ts, xs, ps = ts[keep], xs[keep], ps[keep]
-        traj = Trajectory(ts, xs, np.unwrap(np.arctan2(-ps[:, 1], -ps[:, 0])), ps)
+        traj = joined(parts, tf)
         runs = [pc[1] for pc in pieces if pc[0] == "arc"]
         record = {"walls": walls, "elements": sum(r["elements"] for r in runs),
                   "check_residual": max([r["check_residual"] for r in runs], default=0.0)}

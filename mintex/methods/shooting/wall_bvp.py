@@ -36,7 +36,7 @@ import numpy as np
 from scipy.integrate import solve_bvp
 
 from mintex.methods.shooting.bvp import unit_jacobian
-from mintex.methods.shooting.wall_geometry import geometry, ride, ride_samples
+from mintex.methods.shooting.wall_geometry import geometry, joined, ride, ride_samples
 from mintex.methods.shooting.wall_seeded import stretches
 from mintex.physics.evaluate import box_tolerance, replay_check, wall_clearance
 from mintex.physics.pmp import analytic_costate, costate_velocity
@@ -258,28 +258,19 @@ def solve_chain(problem: Problem, guess: Trajectory, chain: Chain, o: ChainOptio
 def _trajectory(sysm: _System, sol, edges, n_out: int) -> Trajectory:
     pb, K = sysm.pb, sysm.K
     tf = edges[-1]
-    ts, xs, ps = [], [], []
+    pieces = []
     for j in range(K + 1):
         a, b = edges[2 * j], edges[2 * j + 1]
         tau = np.linspace(0.0, 1.0, max(20, int(n_out * (b - a) / tf)))
         y = sol.sol(tau)[4 * j:4 * j + 4]
-        ts.append(a + tau * (b - a))
-        xs.append(y[:2].T)
-        ps.append(y[2:].T)
+        pieces.append((a + tau * (b - a), y[:2].T, y[2:].T))
         if j < K and edges[2 * j + 2] > b:  # the boundary arc k = j
             w, s = sysm.ch.walls[j], sysm.ch.sigma[j]
             S = edges[2 * j + 2]
             xe = y[:2, -1]
-            t, x, p = ride_samples(pb, w, s, xe, b, S, sysm.hamiltonian(xe, y[2:, -1], b),
-                                   max(10, int(n_out * (S - b) / tf)))
-            ts.append(t)
-            xs.append(x)
-            ps.append(p)
-    t = np.concatenate(ts)
-    x, p = np.concatenate(xs), np.concatenate(ps)
-    keep = np.r_[True, np.diff(t) > 1e-12 * tf]
-    t, x, p = t[keep], x[keep], p[keep]
-    return Trajectory(t, x, np.unwrap(np.arctan2(-p[:, 1], -p[:, 0])), p)
+            pieces.append(ride_samples(pb, w, s, xe, b, S, sysm.hamiltonian(xe, y[2:, -1], b),
+                                       max(10, int(n_out * (S - b) / tf))))
+    return joined(pieces, tf)
 
 
 @dataclass

@@ -6,7 +6,8 @@ the points of one wall with the heading +e or -e, or the start or the goal with 
 *target* (:class:`Target`) is where an arc ends: the start, the goal, or a tangential arrival on a
 wall.  :func:`wall_cost` and :func:`wall_table` integrate the running cost along a wall,
 :func:`path_cost` along a polyline; :func:`ride` and :func:`ride_samples` give a boundary arc of a
-time-varying field (its cost, the rise of H, its samples).  See docs/shooting.md (wall-riding extremals).
+time-varying field (its cost, the rise of H, its samples), :func:`joined` a chain's pieces as one
+trajectory.  See docs/shooting.md (wall-riding extremals).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import numpy as np
 
 from mintex.problem import threat
 from mintex.problem.spec import Problem
+from mintex.problem.trajectory import Trajectory
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
 
@@ -228,3 +230,13 @@ def ride_samples(problem: Problem, wall, sigma, x_in, T, S, h_in: float, n: int)
         h += np.r_[0.0, np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))]
     mag = (problem.lam + threat.value(problem.field, x[:, 0], x[:, 1], t) - h) / problem.speed
     return t, x, -mag[:, None] * (sigma * geometry(problem).e[wall])[None, :]
+
+
+def joined(pieces, tf: float) -> Trajectory:
+    """One trajectory of a chain's pieces (t, x (n, 2), p (n, 2)) in time order: the junction samples that
+    two pieces share kept once, the heading that of the co-states (psi = atan2(-p2, -p1), unwrapped)."""
+    t = np.concatenate([q[0] for q in pieces])
+    x, p = np.concatenate([q[1] for q in pieces]), np.concatenate([q[2] for q in pieces])
+    keep = np.r_[True, np.diff(t) > 1e-12 * tf]
+    t, x, p = t[keep], x[keep], p[keep]
+    return Trajectory(t, x, np.unwrap(np.arctan2(-p[:, 1], -p[:, 0])), p)
